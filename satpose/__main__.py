@@ -1,0 +1,3 @@
+from satpose.cli import main
+
+main()

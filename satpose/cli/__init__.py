@@ -1,0 +1,66 @@
+"""The ``satpose`` command. Each subcommand lives in its own module here and
+imports its heavy dependencies (torch, moderngl, optuna) only when it runs, so
+``satpose --help`` stays fast."""
+
+from __future__ import annotations
+
+import os
+import sys
+
+import typer
+
+from satpose.errors import SatposeError
+
+app = typer.Typer(
+    name="satpose",
+    help="Monocular spacecraft pose estimation on SPEED / SPEED+ style data.",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    add_completion=False,
+    context_settings={"help_option_names": ["-h", "--help"]},
+)
+
+
+@app.callback()
+def _root() -> None:
+    """Monocular spacecraft pose estimation on SPEED / SPEED+ style data."""
+
+
+def _register() -> None:
+    # One line per subcommand; the module defines `command`.
+    from satpose.cli import validate
+
+    app.command("validate")(validate.command)
+
+
+_register()
+
+
+def main() -> None:
+    """Entry point: bad input ends in one line on stderr and a non-zero exit, never a
+    traceback (set SATPOSE_DEBUG=1 to see one)."""
+    debug = bool(os.environ.get("SATPOSE_DEBUG"))
+    try:
+        app()
+    except SatposeError as e:
+        if debug:
+            raise
+        typer.secho(f"error: {e}", err=True, fg="red")
+        sys.exit(2)
+    except KeyboardInterrupt:
+        typer.secho("interrupted", err=True, fg="red")
+        sys.exit(130)
+    except (OSError, ValueError) as e:
+        if debug:
+            raise
+        typer.secho(f"error: {e}", err=True, fg="red")
+        sys.exit(2)
+    except Exception as e:  # noqa: BLE001 - last line of defence for the CLI
+        if debug:
+            raise
+        typer.secho(
+            f"error: unexpected {type(e).__name__}: {e} (SATPOSE_DEBUG=1 shows the traceback)",
+            err=True,
+            fg="red",
+        )
+        sys.exit(1)

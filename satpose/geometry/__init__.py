@@ -1,0 +1,43 @@
+"""Pure, vectorised pose geometry: cameras, quaternions, projection."""
+
+from satpose.geometry.camera import Camera
+from satpose.geometry.projection import (
+    backproject,
+    bbox_of_points,
+    project_camera_points,
+    project_points,
+    transform_points,
+)
+from satpose.geometry.quaternion import (
+    angle_between,
+    canonical,
+    conjugate,
+    from_scipy,
+    matrix_from_quat,
+    multiply,
+    normalize,
+    quat_from_axis_angle,
+    quat_from_matrix,
+    random_quaternions,
+    to_scipy,
+)
+
+__all__ = [
+    "Camera",
+    "angle_between",
+    "backproject",
+    "bbox_of_points",
+    "canonical",
+    "conjugate",
+    "from_scipy",
+    "matrix_from_quat",
+    "multiply",
+    "normalize",
+    "project_camera_points",
+    "project_points",
+    "quat_from_axis_angle",
+    "quat_from_matrix",
+    "random_quaternions",
+    "to_scipy",
+    "transform_points",
+]
