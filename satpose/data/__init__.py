@@ -1,0 +1,27 @@
+"""SPEED / SPEED+ datasets: labels, layouts, Kelvins submissions, validation.
+
+Light imports only (numpy, the standard library; OpenCV is imported inside the
+functions that decode images).
+"""
+
+from satpose.data.labels import (
+    Q_KEY,
+    R_KEY,
+    Label,
+    Layout,
+    label_from_dict,
+    label_to_dict,
+    read_labels,
+    write_labels,
+)
+
+__all__ = [
+    "Q_KEY",
+    "R_KEY",
+    "Label",
+    "Layout",
+    "label_from_dict",
+    "label_to_dict",
+    "read_labels",
+    "write_labels",
+]
