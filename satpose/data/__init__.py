@@ -14,14 +14,30 @@ from satpose.data.labels import (
     read_labels,
     write_labels,
 )
+from satpose.data.layout import (
+    Dataset,
+    Split,
+    SplitPaths,
+    detect_layout,
+    split_paths,
+    write_camera,
+    write_split,
+)
 
 __all__ = [
     "Q_KEY",
     "R_KEY",
+    "Dataset",
     "Label",
     "Layout",
+    "Split",
+    "SplitPaths",
+    "detect_layout",
     "label_from_dict",
     "label_to_dict",
     "read_labels",
+    "split_paths",
+    "write_camera",
     "write_labels",
+    "write_split",
 ]
