@@ -29,6 +29,19 @@ class Camera:
     height: int
     dist: tuple[float, float, float, float, float] = field(default=(0.0, 0.0, 0.0, 0.0, 0.0))
 
+    def __post_init__(self) -> None:
+        # Store plain floats so that cameras compare and hash by value, whatever
+        # sequence (list, numpy array) the distortion was given as.
+        dist = tuple(float(d) for d in np.asarray(self.dist, dtype=np.float64).ravel())
+        if len(dist) != 5:
+            raise ValueError(f"distortion must be [k1, k2, p1, p2, k3], got {len(dist)} values")
+        values = (self.fx, self.fy, self.cx, self.cy, *dist)
+        if not all(np.isfinite(v) for v in values):
+            raise ValueError("camera intrinsics must be finite")
+        if self.fx <= 0 or self.fy <= 0 or self.width <= 0 or self.height <= 0:
+            raise ValueError("focal lengths and image size must be positive")
+        object.__setattr__(self, "dist", dist)
+
     @property
     def K(self) -> np.ndarray:
         """3x3 camera matrix."""
@@ -44,6 +57,22 @@ class Camera:
     @property
     def has_distortion(self) -> bool:
         return any(d != 0.0 for d in self.dist)
+
+    @property
+    def max_normalized_radius(self) -> float:
+        """Largest undistorted radius ``sqrt(x^2 + y^2)`` (x = X/Z, y = Y/Z) where the
+        radial model is still one-to-one (``inf`` without distortion).
+
+        Past it, ``r (1 + k1 r^2 + k2 r^4 + k3 r^6)`` turns back (for SPEED+ at
+        r = 1.64, about 59 deg off axis, far outside the image), and OpenCV folds such
+        points back into the frame; :func:`~satpose.geometry.project_points` marks
+        them invalid instead.
+        """
+        k1, k2, _, _, k3 = self.dist
+        # d/dr of r(1 + k1 r^2 + k2 r^4 + k3 r^6) = 1 + 3 k1 s + 5 k2 s^2 + 7 k3 s^3, s = r^2
+        roots = np.roots([7 * k3, 5 * k2, 3 * k1, 1.0])
+        s = [z.real for z in roots if abs(z.imag) < 1e-12 and z.real > 0]
+        return float(np.sqrt(min(s))) if s else float("inf")
 
     @property
     def size(self) -> tuple[int, int]:
@@ -79,20 +108,30 @@ class Camera:
         """Read SPEED+'s ``camera.json`` (Nu, Nv, fx, fy, ccx, ccy, cameraMatrix, distCoeffs).
 
         ``cameraMatrix`` wins over the scalar fields when both are present (in the
-        published file ``fx``/``fy`` are in metres and ``ccx``/``ccy`` in pixels).
+        published file ``fx``/``fy`` are focal lengths in metres, ``ppx``/``ppy`` the
+        pixel pitch in metres and ``ccx``/``ccy`` the principal point in pixels).
         """
         path = Path(path)
         try:
             d = json.loads(path.read_text())
         except (OSError, ValueError) as e:
             raise SatposeError(f"{path}: cannot read camera file ({e})") from e
+        if not isinstance(d, dict):
+            raise SatposeError(f"{path}: not a SPEED+ camera file (expected a JSON object)")
         try:
             if "cameraMatrix" in d:
                 K = np.asarray(d["cameraMatrix"], dtype=np.float64).reshape(3, 3)
                 fx, fy, cx, cy = K[0, 0], K[1, 1], K[0, 2], K[1, 2]
             else:
-                fx, fy, cx, cy = d["fx"], d["fy"], d["ccx"], d["ccy"]
+                # Published units: focal length and pixel pitch in metres.
+                fx = float(d["fx"]) / float(d["ppx"])
+                fy = float(d["fy"]) / float(d["ppy"])
+                cx, cy = d["ccx"], d["ccy"]
             dist = np.asarray(d.get("distCoeffs", [0.0] * 5), dtype=np.float64).ravel()
+            if np.any(dist[5:] != 0):
+                raise ValueError(
+                    f"{dist.size} distortion coefficients; only [k1, k2, p1, p2, k3] are supported"
+                )
             dist = np.concatenate([dist, np.zeros(5)])[:5]
             return cls(
                 float(fx),
@@ -103,8 +142,10 @@ class Camera:
                 int(d["Nv"]),
                 tuple(float(x) for x in dist),
             )
-        except (KeyError, TypeError, ValueError) as e:
-            raise SatposeError(f"{path}: not a SPEED+ camera file ({e!r})") from e
+        except KeyError as e:
+            raise SatposeError(f"{path}: not a SPEED+ camera file (missing field {e})") from e
+        except (TypeError, ValueError, ZeroDivisionError) as e:
+            raise SatposeError(f"{path}: not a SPEED+ camera file ({e})") from e
 
     @classmethod
     def from_name(cls, name: str | Path) -> Camera:

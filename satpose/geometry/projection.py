@@ -19,15 +19,19 @@ MIN_DEPTH = 1e-6  # metres; points closer than this (or behind) are not projecte
 def transform_points(points_body: np.ndarray, q: np.ndarray, r: np.ndarray) -> np.ndarray:
     """Body points ``(M, 3)`` to camera frame ``(N, M, 3)``: ``p_cam = R(q) p + r``.
 
-    Single poses ``q (4,)``, ``r (3,)`` give ``(M, 3)``.
+    Single poses ``q (4,)``, ``r (3,)`` give ``(M, 3)``; a single q with a batch of r
+    (or the reverse) broadcasts.
     """
     points_body = np.asarray(points_body, dtype=np.float64)
     q = np.asarray(q, dtype=np.float64)
     r = np.asarray(r, dtype=np.float64)
-    single = q.ndim == 1
+    if q.shape[-1:] != (4,) or r.shape[-1:] != (3,) or q.ndim > 2 or r.ndim > 2:
+        raise ValueError(f"expected q (N, 4) and r (N, 3), got {q.shape} and {r.shape}")
+    if points_body.ndim != 2 or points_body.shape[1] != 3:
+        raise ValueError(f"expected body points (M, 3), got {points_body.shape}")
+    single = q.ndim == 1 and r.ndim == 1
     R = matrix_from_quat(np.atleast_2d(q))
-    r2 = np.atleast_2d(r)
-    p = np.einsum("nij,mj->nmi", R, points_body) + r2[:, None, :]
+    p = np.einsum("nij,mj->nmi", R, points_body) + np.atleast_2d(r)[:, None, :]
     return p[0] if single else p
 
 
@@ -48,7 +52,9 @@ def project_camera_points(
     """Camera-frame points ``(..., 3)`` to pixels ``(..., 2)`` and a validity mask.
 
     Points with depth below :data:`MIN_DEPTH` get NaN pixels and ``False`` in the
-    mask (``strict=True`` raises ValueError instead).
+    mask, and so do points so far off axis that the distortion model folds them
+    back (see :attr:`Camera.max_normalized_radius`; never inside the field of view
+    of a real lens). ``strict=True`` raises ValueError for either instead.
     """
     p = np.asarray(points_cam, dtype=np.float64)
     z = p[..., 2]
@@ -58,6 +64,12 @@ def project_camera_points(
     zs = np.where(valid, z, 1.0)
     xy = p[..., :2] / zs[..., None]
     if camera.has_distortion:
+        folded = valid & (np.hypot(xy[..., 0], xy[..., 1]) > camera.max_normalized_radius)
+        if strict and np.any(folded):
+            raise ValueError(
+                f"{int(folded.sum())} point(s) too far off axis for the distortion model"
+            )
+        valid = valid & ~folded
         xy = distort_normalized(xy, camera.dist_coeffs)
     uv = np.stack([camera.fx * xy[..., 0] + camera.cx, camera.fy * xy[..., 1] + camera.cy], -1)
     uv[~valid] = np.nan
@@ -76,8 +88,9 @@ def project_points(
 
     q is ``q_vbs2tango`` (scalar first), ``p_cam = R(q) p_body + r`` in OpenCV axes,
     then distortion, then K. Single poses give ``(M, 2)``. Points at or behind the
-    camera come back as NaN (never mirrored into the image); ``strict=True`` raises
-    ValueError for them instead.
+    camera come back as NaN (never mirrored into the image), as do points that the
+    distortion model would fold back into it; ``strict=True`` raises ValueError for
+    them instead.
     """
     uv, _ = project_camera_points(transform_points(points_body, q, r), camera, strict=strict)
     return uv
