@@ -23,8 +23,16 @@ from satpose.data.layout import (
     write_camera,
     write_split,
 )
+from satpose.data.submission import SubmissionRow, read_submission, write_submission
+from satpose.data.validate import Problem, Report, validate_dataset
 
 __all__ = [
+    "Problem",
+    "Report",
+    "SubmissionRow",
+    "read_submission",
+    "validate_dataset",
+    "write_submission",
     "Q_KEY",
     "R_KEY",
     "Dataset",

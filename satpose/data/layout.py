@@ -30,6 +30,7 @@ from satpose.geometry import Camera
 
 SPEED_SPLITS = ("train", "test", "real", "real_test")
 SPEEDPLUS_SPLITS = ("synthetic/train", "synthetic/validation", "lightbox/test", "sunlamp/test")
+SPEEDPLUS_DOMAINS = ("synthetic", "lightbox", "sunlamp")
 CAMERA_FILE = "camera.json"
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff")
 _SHORT_ALIASES = {"val": "validation", "valid": "validation"}
@@ -118,20 +119,29 @@ class Split:
 
 def _speed_split_names(root: Path) -> list[str]:
     names = []
-    for f in sorted(root.glob("*.json")):
-        if f.name == CAMERA_FILE:
-            continue
+    for f in _label_files(root):
         if f.stem in SPEED_SPLITS or (root / "images" / f.stem).is_dir():
             names.append(f.stem)
     return _ordered(names, SPEED_SPLITS)
 
 
+def _label_files(folder: Path) -> list[Path]:
+    return sorted(f for f in folder.glob("*.json") if f.name != CAMERA_FILE and f.is_file())
+
+
 def _speedplus_split_names(root: Path) -> list[str]:
+    """``<domain>/<split>`` for each ``<domain>/<split>.json`` of a SPEED+ root: a
+    standard domain (synthetic, lightbox, sunlamp), or any folder with an ``images/``
+    folder when the root has a camera.json. A folder that is itself a SPEED dataset
+    (``images/<split>/``) is not a domain."""
+    has_camera = (root / CAMERA_FILE).is_file()
     names = []
     for d in sorted(p for p in root.iterdir() if p.is_dir()):
-        if not (d / "images").is_dir() and d.name not in {"synthetic", "lightbox", "sunlamp"}:
+        files = _label_files(d)
+        if not files or any((d / "images" / f.stem).is_dir() for f in files):
             continue
-        names += [f"{d.name}/{f.stem}" for f in sorted(d.glob("*.json"))]
+        if d.name in SPEEDPLUS_DOMAINS or (has_camera and (d / "images").is_dir()):
+            names += [f"{d.name}/{f.stem}" for f in files]
     return _ordered(names, SPEEDPLUS_SPLITS)
 
 
