@@ -22,8 +22,7 @@ import numpy as np
 from satpose.data.labels import FILENAME_KEY, Q_KEY, Label, label_from_dict, read_json
 from satpose.data.layout import Dataset, split_paths, unsafe_filename
 from satpose.errors import SatposeError
-from satpose.geometry import Camera, transform_points
-from satpose.geometry.projection import project_camera_points
+from satpose.geometry import Camera, project_points
 from satpose.tango import KEYPOINTS
 
 Decode = Literal["all", "sample", "none"]
@@ -194,65 +193,64 @@ def read_image_header(path: Path) -> ImageHeader | None:
                 if length < 2:
                     raise ValueError("JPEG segment length is invalid")
                 f.seek(length - 2, 1)
+    suffix = Path(path).suffix.lower()
+    if suffix in (".jpg", ".jpeg", ".png"):
+        raise ValueError(f"not a {'PNG' if suffix == '.png' else 'JPEG'} file (bad signature)")
     return None
 
 
 def _image_problems(
-    path: Path, shown: str, camera: Camera, *, decode: bool, imread: Callable
+    path: Path, camera: Camera, *, decode: bool, imread: Callable
 ) -> tuple[list[Problem], bool, bool]:
-    """Problems of one image; also whether its header was read and whether it was decoded."""
+    """Problems of one image; also whether its header was read and whether it was decoded.
+
+    One problem per image at most for missing / unreadable / truncated files
+    (decoding a truncated file would only repeat it).
+    """
+    shown = str(path)
     try:
         header = read_image_header(path)
     except FileNotFoundError:
         return [Problem(shown, "image is missing", "missing_image")], False, False
-    except (OSError, ValueError) as e:
-        reason = "image is unreadable" if isinstance(e, OSError) else str(e)
-        return [Problem(shown, f"{reason}", "unreadable_image")], False, False
-    out: list[Problem] = []
-    size = channels = depth = None
+    except IsADirectoryError:
+        return [Problem(shown, "is a folder, not an image", "unreadable_image")], False, False
+    except OSError as e:
+        return (
+            [Problem(shown, f"image is unreadable ({e.strerror})", "unreadable_image")],
+            False,
+            False,
+        )
+    except ValueError as e:
+        return [Problem(shown, str(e), "unreadable_image")], False, False
+    if header is not None and not header.complete:
+        reason = f"truncated {header.format.upper()} (no end marker)"
+        return [Problem(shown, reason, "truncated_image")], True, False
     if header is not None:
         size, channels, depth = (header.width, header.height), header.channels, header.bit_depth
-        if not header.complete:
-            out.append(
-                Problem(
-                    shown, f"truncated {header.format.upper()} (no end marker)", "truncated_image"
-                )
-            )
-    if header is None and not decode:
-        return out, False, False  # another format: its existence is all we know undecoded
-    decoded = False
+    elif not decode:
+        return [], False, False  # another format: undecoded, its existence is all we know
     if decode:
         img = imread(path)
-        decoded = True
         if img is None:
             return (
-                [*out, Problem(shown, "image cannot be decoded", "unreadable_image")],
-                (header is not None),
-                decoded,
+                [Problem(shown, "image cannot be decoded", "unreadable_image")],
+                bool(header),
+                True,
             )
         size = (int(img.shape[1]), int(img.shape[0]))
         channels = 1 if img.ndim == 2 else int(img.shape[2])
         depth = 8 * img.dtype.itemsize
+    out: list[Problem] = []
     if size != camera.size:
-        out.append(
-            Problem(
-                shown,
-                f"image is {size[0]}x{size[1]}, the camera is {camera.width}x{camera.height}",
-                "image_size",
-            )
-        )
+        reason = f"image is {size[0]}x{size[1]}, the camera is {camera.width}x{camera.height}"
+        out.append(Problem(shown, reason, "image_size"))
     if channels != 1 or depth != 8:
-        out.append(
-            Problem(
-                shown,
-                f"image has {channels} channel(s) of {depth} bits; expected 8-bit grayscale",
-                "image_channels",
-            )
-        )
-    return out, header is not None, decoded
+        reason = f"image has {channels} channel(s) of {depth} bits; expected 8-bit grayscale"
+        out.append(Problem(shown, reason, "image_channels"))
+    return out, header is not None, decode
 
 
-def _imread_quiet(path: Path):
+def _imread(path: Path):
     import cv2
 
     return cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
@@ -333,26 +331,17 @@ def _pose_problems(labels: list[Label], shown: str, camera: Camera) -> list[Prob
 
 
 def keypoints_in_frame(q: np.ndarray, r: np.ndarray, camera: Camera) -> np.ndarray:
-    """``(N, 11)`` bools: which Tango keypoints project inside the image.
-
-    Points in front of the camera whose undistorted direction lies well outside
-    the field of view are counted as outside even if the distortion polynomial
-    would fold them back into the frame.
-    """
-    p = transform_points(KEYPOINTS, q, r)  # (N, 11, 3)
-    uv, valid = project_camera_points(p, camera)
-    z = np.where(valid, p[..., 2], 1.0)
-    half_x = 1.5 * max(camera.cx, camera.width - camera.cx) / camera.fx
-    half_y = 1.5 * max(camera.cy, camera.height - camera.cy) / camera.fy
-    in_fov = (np.abs(p[..., 0] / z) <= half_x) & (np.abs(p[..., 1] / z) <= half_y)
+    """``(N, 11)`` bools: which Tango keypoints project inside the image (pixel
+    centres at integers, so the image spans -0.5 .. size - 0.5). Points behind the
+    camera, or folded back by the distortion model, count as outside."""
+    uv = project_points(KEYPOINTS, np.atleast_2d(q), np.atleast_2d(r), camera)
     with np.errstate(invalid="ignore"):
-        in_img = (
+        return (
             (uv[..., 0] >= -0.5)
             & (uv[..., 0] <= camera.width - 0.5)
             & (uv[..., 1] >= -0.5)
             & (uv[..., 1] <= camera.height - 0.5)
         )
-    return valid & in_fov & in_img
 
 
 def _is_number(v: Any) -> bool:
@@ -552,7 +541,7 @@ def validate_dataset(
         leave=False,
     ):
         probs, header_read, decoded = _image_problems(
-            path, str(path), ds.camera, decode=bool(dec), imread=_imread_quiet
+            path, ds.camera, decode=bool(dec), imread=_imread
         )
         report.problems += probs
         report.n_header_checked += header_read
