@@ -31,6 +31,16 @@ def _register() -> None:
     from satpose.cli import validate
 
     app.command("validate")(validate.command)
+    from satpose.cli import evaluate, predict, train
+
+    app.command("train")(train.command)
+    app.command("evaluate")(evaluate.command)
+    app.command("predict")(predict.command)
+    from satpose.cli import demo, export, report
+
+    app.command("report")(report.command)
+    app.command("export")(export.command)
+    app.command("demo")(demo.command)
 
 
 _register()

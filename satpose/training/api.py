@@ -1,0 +1,50 @@
+"""The Python entry point for training (used by ``satpose train`` and the tuner).
+
+>>> from satpose.training import api, config                     # doctest: +SKIP
+>>> cfg = config.apply_overrides(config.load_preset("quick"), {"optim.lr": 1e-3})
+>>> result = api.train(Path("data/speed"), Path("runs/r1"), cfg)  # doctest: +SKIP
+>>> result.best_score, result.best_epoch                          # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+from satpose.training.config import TrainConfig
+from satpose.training.loop import TrainingDiverged, TrainResult, train_run
+
+__all__ = ["TrainResult", "TrainingDiverged", "train"]
+
+
+def train(
+    data: Path,
+    out: Path,
+    config: TrainConfig,
+    *,
+    minutes: float | None = None,
+    resume: bool = True,
+    overwrite: bool = False,
+    progress: bool = True,
+) -> TrainResult:
+    """Train the detector and the pose network on dataset ``data`` into ``out``.
+
+    Returns the best validation SPEED score (lower is better), its epoch, the
+    per-epoch history and the run folder. ``minutes`` caps the wall time (stops with
+    a checkpoint; ``resume=True`` continues it later). Raises
+    :class:`~satpose.errors.SatposeError` for bad input and :class:`TrainingDiverged`
+    (a SatposeError) when the run produced no finite validation score or too many
+    non-finite batches.
+    """
+    result = train_run(
+        Path(data),
+        Path(out),
+        config,
+        minutes=minutes,
+        resume=resume,
+        overwrite=overwrite,
+        progress=progress,
+    )
+    if not math.isfinite(result.best_score):
+        raise TrainingDiverged(f"{out}: training produced no finite validation SPEED score")
+    return result

@@ -1,0 +1,49 @@
+# GPU preset: the paper's setting. Full-resolution crops (224 px, EfficientNet-B0's
+# native input) of SPEED-sized data, the paper's 12,000 training images, mixed
+# precision. Scale the batch and learning rate together for other GPU counts.
+seed: 0
+data:
+  crop_scale: 1.25
+  crop_jitter: 0.1
+  batch_size: 48
+  workers: 8
+  val_fraction: 0.1
+  max_train_images: 12000
+  max_val_images: 1000
+  augment:
+    enabled: true
+    blur_sigma: 1.0
+    noise_var: 0.0022
+    blur_noise_p: 0.5
+    photometric_p: 0.5
+model:
+  pose:
+    backbone: efficientnet_b0
+    input_size: [224, 224]
+    level_t: 3
+    level_r: 4
+    d_model: 256
+    nhead: 8
+    num_encoder_layers: 2
+    num_decoder_layers: 2
+    dim_feedforward: 512
+    dropout: 0.1
+    num_queries: 4
+    head_hidden: 512
+    head_dropout: 0.1
+  detector:
+    backbone: tinynet_d
+    input_size: [240, 384]
+    channels: 64
+optim:
+  lr: 5.0e-4
+  weight_decay: 1.0e-2
+  schedule: cosine
+  warmup_fraction: 0.02
+  epochs: 60
+  grad_clip: 5.0
+runtime:
+  device: cuda
+  amp: true
+  checkpoint_every: 500
+  log_every: 50

@@ -1,0 +1,143 @@
+"""Torch datasets: what the two networks see at training time.
+
+Each item of :class:`PoseTrainDataset` holds
+
+- ``det_image`` (1, h, w): the whole image resized to the detector input;
+  ``det_box`` (4,): the true box normalised to the image edges
+  (:func:`satpose.model.detector.boxes_to_normalized`);
+- ``crop_image`` (1, S, S): the crop about the *jittered* true box (the stand-in
+  for detector errors), augmented; ``t`` (3,) and ``q`` (4,): the pose in the
+  crop-relative parameterisation of :mod:`satpose.model.pose_param`; ``crop`` (6,):
+  the crop window, to decode predictions.
+
+Randomness comes from a generator seeded by ``(seed, epoch, index)``, never from a
+global state, so an item is the same whichever worker loads it and a resumed run
+sees exactly the samples an uninterrupted one would.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from satpose.data.labels import Label
+from satpose.data.preprocess import (
+    HistogramMatcher,
+    add_white_noise,
+    apply_crop,
+    crop_window,
+    gaussian_blur,
+    to_float,
+)
+from satpose.errors import SatposeError
+from satpose.geometry import Camera, bbox_of_points, project_points
+from satpose.model.detector import boxes_to_normalized, detector_input
+from satpose.model.pose_param import encode_pose
+from satpose.tango import KEYPOINTS
+from satpose.training.config import AugmentConfig, TrainConfig
+
+
+def read_gray(path: Path) -> np.ndarray:
+    """An 8-bit grayscale image; SatposeError naming the file when it cannot be read."""
+    import cv2
+
+    img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    if img is None:
+        raise SatposeError(f"{path}: cannot read image (missing or not an image)")
+    return img
+
+
+def label_box(label: Label, camera: Camera) -> np.ndarray:
+    """The label's true box: ``extra["bbox"]`` if present, else the box of the
+    projected Tango keypoints (clipped to the image)."""
+    if "bbox" in label.extra:
+        return np.asarray(label.extra["bbox"], dtype=np.float64).reshape(4)
+    if not label.has_pose:
+        raise SatposeError(f"{label.filename}: no bbox and no pose to derive one from")
+    uv = project_points(KEYPOINTS, label.q, label.r, camera)
+    b = bbox_of_points(uv)
+    lim = np.array([camera.width - 1, camera.height - 1] * 2, dtype=np.float64)
+    return np.clip(b, 0.0, lim)
+
+
+def augment_crop(img_u8: np.ndarray, aug: AugmentConfig, rng: np.random.Generator) -> np.ndarray:
+    """Training augmentation of one 8-bit crop; float32 [0, 1] out.
+
+    The paper's blur (sigma ``blur_sigma``) and white noise (variance ``noise_var``)
+    with probability ``blur_noise_p``; photometric domain-gap augmentations from
+    :mod:`satpose.data.augment` with probability ``photometric_p``.
+    """
+    x = to_float(img_u8)
+    if not aug.enabled:
+        return x
+    if aug.photometric_p > 0 and rng.random() < aug.photometric_p:
+        from satpose.data.augment import photometric
+
+        x = np.asarray(photometric(x, rng), dtype=np.float32)
+    if aug.blur_noise_p > 0 and rng.random() < aug.blur_noise_p:
+        x = gaussian_blur(x, aug.blur_sigma)
+        x = add_white_noise(x, aug.noise_var, rng)
+    return np.clip(x, 0.0, 1.0).astype(np.float32)
+
+
+class PoseTrainDataset(Dataset):
+    """Training items for both networks from a list of labels (see the module doc)."""
+
+    def __init__(
+        self,
+        labels: list[Label],
+        image_path,
+        camera: Camera,
+        cfg: TrainConfig,
+        *,
+        seed: int,
+        train: bool = True,
+        matcher: HistogramMatcher | None = None,
+    ) -> None:
+        self.labels = [lb for lb in labels if lb.has_pose]
+        if not self.labels:
+            raise SatposeError("no labelled images to train on")
+        self.image_path = image_path
+        self.camera = camera
+        self.cfg = cfg
+        self.seed = int(seed)
+        self.train = train
+        self.matcher = matcher
+        self.epoch = 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = int(epoch)
+
+    def __len__(self) -> int:
+        return len(self.labels)
+
+    def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
+        label = self.labels[i]
+        rng = np.random.default_rng([self.seed, self.epoch, int(i), 7])
+        img = read_gray(self.image_path(label))
+        if self.matcher is not None:
+            img = self.matcher(img)
+        h, w = img.shape
+        cam, box = self.camera, label_box(label, self.camera)
+        if cam.size != (w, h):  # labels and camera are in the dataset's image size
+            sx, sy = w / cam.width, h / cam.height
+            cam, box = cam.scaled(w, h), box * np.array([sx, sy, sx, sy])
+        d = self.cfg.data
+        det = detector_input(to_float(img), self.cfg.model.detector.input_size)
+        jitter = (d.crop_jitter, 2.0 * d.crop_jitter) if self.train and d.crop_jitter > 0 else None
+        crop = crop_window(box, self.cfg.crop_wh, scale=d.crop_scale, jitter=jitter, rng=rng)
+        patch = apply_crop(img, crop)
+        patch = augment_crop(patch, d.augment, rng) if self.train else to_float(patch)
+        t, q = encode_pose(label.q, label.r, crop, cam)
+        return {
+            "det_image": torch.from_numpy(np.ascontiguousarray(det))[None],
+            "det_box": torch.from_numpy(boxes_to_normalized(box, w, h).astype(np.float32)),
+            "crop_image": torch.from_numpy(np.ascontiguousarray(patch, dtype=np.float32))[None],
+            "t": torch.from_numpy(t[0].astype(np.float32)),
+            "q": torch.from_numpy(q[0].astype(np.float32)),
+            "crop": torch.from_numpy(crop.as_array()),
+            "index": torch.tensor(i),
+        }
