@@ -130,8 +130,8 @@ def bbox_iou(box_a: np.ndarray, box_b: np.ndarray) -> np.ndarray | np.float64:
     hb = np.clip(b[..., 3] - b[..., 1], 0.0, None)
     iw = np.clip(np.minimum(a[..., 2], b[..., 2]) - np.maximum(a[..., 0], b[..., 0]), 0.0, None)
     ih = np.clip(np.minimum(a[..., 3], b[..., 3]) - np.maximum(a[..., 1], b[..., 1]), 0.0, None)
-    # An inverted box has no area, so it overlaps nothing.
-    inter = np.where((wa > 0) & (ha > 0) & (wb > 0) & (hb > 0), iw * ih, 0.0)
+    # An inverted box (x_max < x_min) has iw <= x_max - x_min < 0, so it overlaps nothing.
+    inter = iw * ih
     union = wa * ha + wb * hb - inter
     with np.errstate(invalid="ignore", divide="ignore"):
         iou = np.where(union > 0, inter / np.where(union > 0, union, 1.0), 0.0)
