@@ -1,0 +1,50 @@
+"""Bayesian hyperparameter optimisation (paper Sec. IV.D.7-9) on Optuna and BoTorch.
+
+- :func:`make_sampler`: ``gp-ucb`` (the paper's GP-UCB), ``gp-ei``, ``tpe``, ``random``.
+- :func:`run_study`: one worker of a study (what ``satpose tune`` runs), then the final
+  GP fit and its posterior-mean optimum, the results file and the figures.
+
+Importing this package is cheap; Optuna, BoTorch and torch load on first use.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from satpose.tune.config import TuneConfig, load_tune_config
+from satpose.tune.sampler import make_sampler
+
+if TYPE_CHECKING:
+    from satpose.tune.objective import ScoreFn
+
+__all__ = ["TuneConfig", "load_tune_config", "make_sampler", "run_study"]
+
+
+def run_study(
+    cfg: TuneConfig,
+    study_name: str,
+    out: Path,
+    *,
+    storage: str | None = None,
+    trials: int | None = None,
+    data: Path | None = None,
+    seed: int | None = None,
+    score_fn: ScoreFn | None = None,
+    progress: bool = True,
+) -> dict:
+    """Run one worker until the study has ``trials`` finished trials (default: the
+    config's), then fit the final GP and write ``out``/results.json, trials.csv and the
+    figures. ``storage`` defaults to ``sqlite:///out/study.db``; ``score_fn`` defaults to
+    the config's objective. Returns the results (best observed, stable optimum)."""
+    from satpose.tune.objective import make_score_fn
+    from satpose.tune.plots import finalise
+    from satpose.tune.study import default_storage_url, open_study, run_worker
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    n = cfg.study.trials if trials is None else trials
+    fn = score_fn if score_fn is not None else make_score_fn(cfg, data)
+    study = open_study(cfg, study_name, storage or default_storage_url(out), seed)
+    run_worker(study, cfg, fn, out, n, show_progress=progress)
+    return finalise(study, cfg, out)

@@ -1,0 +1,128 @@
+"""The tune config: search space, objective, sampler and study settings (pydantic).
+
+A YAML file, validated strictly (unknown keys are errors that name the key). The
+packaged default, ``satpose/tune/default.yaml``, is the paper's search space.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from satpose.errors import SatposeError
+
+DEFAULT_CONFIG = Path(__file__).parent / "default.yaml"
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class ParamSpec(_Strict):
+    """One hyperparameter: its Optuna distribution and the training-config key it sets."""
+
+    key: str | None = None  # dotted training-config key, e.g. optim.lr (train objective)
+    type: Literal["float", "int", "categorical"] = "float"
+    low: float | None = None
+    high: float | None = None
+    log: bool = False
+    step: float | None = None
+    choices: list[Any] | None = None
+
+    @model_validator(mode="after")
+    def _check(self) -> ParamSpec:
+        if self.type == "categorical":
+            if not self.choices:
+                raise ValueError("categorical needs a non-empty 'choices' list")
+            return self
+        if self.low is None or self.high is None:
+            raise ValueError(f"{self.type} needs 'low' and 'high'")
+        if not self.low < self.high:
+            raise ValueError(f"low ({self.low}) must be below high ({self.high})")
+        if self.log and self.low <= 0:
+            raise ValueError("a log-scale range needs low > 0")
+        if self.log and self.step is not None:
+            raise ValueError("'step' and 'log' cannot be combined")
+        if self.type == "int" and (self.low != int(self.low) or self.high != int(self.high)):
+            raise ValueError("int bounds must be whole numbers")
+        return self
+
+
+class TrainObjective(_Strict):
+    """One training run per trial; the value is the validation SPEED score."""
+
+    kind: Literal["train"] = "train"
+    data: Path | None = None  # dataset root (or --data); relative to the working directory
+    preset: str = "quick"
+    config: Path | None = None  # a training config merged over the preset
+    overrides: dict[str, Any] = {}  # fixed dotted-key overrides for every trial
+    minutes: float | None = Field(None, gt=0)  # wall-time cap of each trial's training
+
+
+class PythonObjective(_Strict):
+    """Any ``module:function`` taking the trial's parameters (a dict) and returning a score
+    to minimise, e.g. ``satpose.tune.synthetic:branin`` to rehearse a worker setup."""
+
+    kind: Literal["python"]
+    target: str
+    kwargs: dict[str, Any] = {}
+
+
+class SamplerConfig(_Strict):
+    name: Literal["gp-ucb", "gp-ei", "tpe", "random"] = "gp-ucb"
+    seed: int | None = 0  # each worker derives its own seed from this
+    options: dict[str, Any] = {}  # e.g. {beta: 2.0, n_startup_trials: 10}
+
+
+class StudyConfig(_Strict):
+    trials: int = Field(30, ge=0)  # finished trials the study should reach (all workers)
+    log_score: bool = True  # optimise log(score), the paper's Eq. 9 transform
+    heartbeat_interval: int = Field(30, ge=1)  # seconds between a running trial's heartbeats
+    grace_period: int = Field(120, ge=1)  # seconds without heartbeat before a trial is stale
+    max_retry: int = Field(2, ge=0)  # re-queues of a stale (killed) trial
+    poll_seconds: float = Field(5.0, gt=0)  # idle worker's wait for others' last trials
+
+
+Objective = Annotated[TrainObjective | PythonObjective, Field(discriminator="kind")]
+
+
+class TuneConfig(_Strict):
+    space: dict[str, ParamSpec]
+    objective: Objective = TrainObjective()
+    sampler: SamplerConfig = SamplerConfig()
+    study: StudyConfig = StudyConfig()
+
+    @model_validator(mode="after")
+    def _check(self) -> TuneConfig:
+        if not self.space:
+            raise ValueError("space: at least one hyperparameter is needed")
+        if self.objective.kind == "train":
+            missing = [n for n, p in self.space.items() if not p.key]
+            if missing:
+                raise ValueError(f"space: {', '.join(missing)} need a 'key' (training-config key)")
+        return self
+
+
+def load_tune_config(path: Path | None = None) -> TuneConfig:
+    """Read and validate a tune YAML (the packaged default when ``path`` is None)."""
+    path = Path(path) if path is not None else DEFAULT_CONFIG
+    try:
+        data = yaml.safe_load(path.read_text())
+    except OSError as e:
+        raise SatposeError(f"{path}: cannot read tune config ({e.strerror or e})") from None
+    except yaml.YAMLError as e:
+        raise SatposeError(f"{path}: not valid YAML ({str(e).splitlines()[0]})") from None
+    if not isinstance(data, dict):
+        raise SatposeError(f"{path}: a tune config must be a YAML mapping")
+    try:
+        return TuneConfig.model_validate(data)
+    except ValidationError as e:
+        parts = []
+        for err in e.errors():
+            key = ".".join(str(p) for p in err["loc"]) or "(top level)"
+            msg = "unknown key" if err["type"] == "extra_forbidden" else err["msg"]
+            parts.append(f"{key}: {msg}")
+        raise SatposeError(f"{path}: invalid tune config ({'; '.join(parts)})") from None
