@@ -1,0 +1,366 @@
+"""Image preprocessing shared by training and inference (paper IV.B).
+
+Pure numpy / OpenCV functions: 8-bit gray to float, the paper's blur and white
+noise, background segmentation, the aspect-keeping crop with its exact affine
+map, and histogram matching to a target domain.
+
+Pixel convention (see the conventions): pixel centres at integer coordinates, so
+pixel ``i`` covers ``[i - 0.5, i + 0.5]``; a crop window is given by its continuous
+edges in full-image pixels.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+# --------------------------------------------------------------------------- intensity
+
+
+def to_float(img_u8: np.ndarray) -> np.ndarray:
+    """8-bit gray (or any integer/float image in 0..255) to float32 in [0, 1]."""
+    img = np.asarray(img_u8)
+    if img.dtype == np.uint8:
+        return img.astype(np.float32) * np.float32(1.0 / 255.0)
+    if img.dtype == np.uint16:
+        return img.astype(np.float32) * np.float32(1.0 / 65535.0)
+    return np.clip(img.astype(np.float32), 0.0, 1.0)
+
+
+def to_uint8(img: np.ndarray) -> np.ndarray:
+    """Float image in [0, 1] to 8-bit (rounded, clipped); uint8 passes through."""
+    img = np.asarray(img)
+    if img.dtype == np.uint8:
+        return img
+    return np.clip(np.rint(img.astype(np.float32) * 255.0), 0, 255).astype(np.uint8)
+
+
+def gaussian_blur(img: np.ndarray, sigma: float = 1.0) -> np.ndarray:
+    """Gaussian blur with standard deviation ``sigma`` pixels (paper: sigma 1).
+
+    The kernel spans +-3 sigma; the border is reflected. dtype is kept.
+    """
+    if sigma <= 0:
+        return np.array(img, copy=True)
+    k = 2 * int(np.ceil(3.0 * sigma)) + 1
+    return cv2.GaussianBlur(img, (k, k), sigmaX=sigma, sigmaY=sigma, borderType=cv2.BORDER_REFLECT)
+
+
+def add_white_noise(
+    img: np.ndarray, variance: float = 0.0022, rng: np.random.Generator | None = None
+) -> np.ndarray:
+    """Zero-mean Gaussian white noise of ``variance`` (on the [0, 1] scale; paper:
+    0.0022), clipped to [0, 1]. Takes and returns float32 (uint8 is converted)."""
+    rng = np.random.default_rng() if rng is None else rng
+    x = to_float(img)
+    noise = rng.normal(0.0, np.sqrt(variance), size=x.shape).astype(np.float32)
+    return np.clip(x + noise, 0.0, 1.0)
+
+
+def synthetic_camera_effects(
+    img: np.ndarray,
+    rng: np.random.Generator,
+    sigma: float = 1.0,
+    variance: float = 0.0022,
+) -> np.ndarray:
+    """The paper's augmentation of synthetic images: blur (sigma 1) then white
+    noise (variance 0.0022). Float32 [0, 1] out."""
+    return add_white_noise(gaussian_blur(to_float(img), sigma), variance, rng)
+
+
+# --------------------------------------------------------------------------- segmentation
+
+
+def _largest_component(mask: np.ndarray) -> np.ndarray:
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+    if n <= 1:
+        return np.zeros(mask.shape, dtype=bool)
+    best = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    return lab == best
+
+
+def _fill_holes(mask: np.ndarray) -> np.ndarray:
+    m = mask.astype(np.uint8)
+    contours, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    out = np.zeros_like(m)
+    cv2.drawContours(out, contours, -1, 1, thickness=cv2.FILLED)
+    return out.astype(bool)
+
+
+def segment_spacecraft(
+    img: np.ndarray, *, work_size: int = 480, earth_fraction: float = 0.08
+) -> np.ndarray:
+    """Boolean foreground mask of the spacecraft against black space or the Earth.
+
+    On a copy downscaled to ``work_size`` pixels on its long side:
+
+    - black background (fewer than ``earth_fraction`` of the pixels above Otsu's
+      threshold of the non-dark pixels): Otsu threshold on intensity;
+    - Earth in the background: the Earth is smooth (clouds, oceans) while the
+      spacecraft has sharp edges and specular facets, so threshold the local
+      gradient magnitude (Otsu) instead, then close the edges into a region.
+
+    Then morphological opening/closing, the largest connected component, holes
+    filled, and upscaling to the input size.
+    """
+    x = to_uint8(to_float(img)) if np.asarray(img).dtype != np.uint8 else np.asarray(img)
+    if x.ndim == 3:
+        x = cv2.cvtColor(x, cv2.COLOR_BGR2GRAY)
+    h, w = x.shape
+    f = min(1.0, work_size / max(h, w))
+    small = cv2.resize(
+        x, (max(1, round(w * f)), max(1, round(h * f))), interpolation=cv2.INTER_AREA
+    )
+    small = cv2.GaussianBlur(small, (3, 3), 0.8)
+    t, fg = cv2.threshold(small, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+    nonblack = small > 20
+    earth = nonblack.mean() > earth_fraction and (fg > 0).mean() > earth_fraction
+    if earth:
+        gx = cv2.Sobel(small, cv2.CV_32F, 1, 0, ksize=3)
+        gy = cv2.Sobel(small, cv2.CV_32F, 0, 1, ksize=3)
+        g = cv2.magnitude(gx, gy)
+        g8 = to_uint8(g / max(float(g.max()), 1e-6))
+        _, edges = cv2.threshold(g8, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+        # Otsu on a mostly smooth gradient image is low; keep only strong edges.
+        strong = g8 > max(float(_), np.percentile(g8, 97))
+        ker = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (7, 7))
+        fg = cv2.morphologyEx(strong.astype(np.uint8), cv2.MORPH_CLOSE, ker, iterations=2)
+    else:
+        fg = (fg > 0).astype(np.uint8)
+    ker3 = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
+    fg = cv2.morphologyEx(fg, cv2.MORPH_OPEN, ker3)
+    fg = cv2.morphologyEx(fg, cv2.MORPH_CLOSE, ker3, iterations=2)
+    m = _fill_holes(_largest_component(fg))
+    if f < 1.0:
+        m = cv2.resize(m.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST).astype(bool)
+    return m
+
+
+def mask_bbox(mask: np.ndarray) -> np.ndarray | None:
+    """(x_min, y_min, x_max, y_max) in pixels of a boolean mask, None if empty."""
+    ys, xs = np.nonzero(mask)
+    if xs.size == 0:
+        return None
+    return np.array([xs.min(), ys.min(), xs.max(), ys.max()], dtype=np.float64)
+
+
+# --------------------------------------------------------------------------- crop
+
+
+@dataclass(frozen=True)
+class CropTransform:
+    """A crop window in full-image pixels and its map to network-input pixels.
+
+    ``x0, y0`` are the continuous left/top edges of the window, ``width`` x
+    ``height`` its size in full-image pixels, with ``width / height == out_w /
+    out_h`` (the aspect ratio of the network input is kept, so the map is a
+    uniform scale plus a shift). A full-image pixel ``(u, v)`` lands at crop
+    pixel ``((u - x0) * s - 0.5, (v - y0) * s - 0.5)`` with ``s = out_w / width``.
+    """
+
+    x0: float
+    y0: float
+    width: float
+    height: float
+    out_w: int
+    out_h: int
+
+    @property
+    def scale(self) -> float:
+        """Crop pixels per full-image pixel."""
+        return self.out_w / self.width
+
+    @property
+    def center(self) -> np.ndarray:
+        """Window centre in full-image pixel coordinates."""
+        return np.array([self.x0 + 0.5 * self.width - 0.5, self.y0 + 0.5 * self.height - 0.5])
+
+    @property
+    def matrix(self) -> np.ndarray:
+        """2x3 affine map full-image pixel -> crop pixel."""
+        s = self.scale
+        return np.array([[s, 0.0, (0.5 - self.x0) * s - 0.5], [0.0, s, (0.5 - self.y0) * s - 0.5]])
+
+    @property
+    def inverse_matrix(self) -> np.ndarray:
+        """2x3 affine map crop pixel -> full-image pixel."""
+        s = self.scale
+        return np.array(
+            [[1 / s, 0.0, self.x0 + 0.5 / s - 0.5], [0.0, 1 / s, self.y0 + 0.5 / s - 0.5]]
+        )
+
+    def to_crop(self, uv: np.ndarray) -> np.ndarray:
+        """Full-image pixels ``(..., 2)`` to crop pixels."""
+        uv = np.asarray(uv, dtype=np.float64)
+        return (uv + 0.5 - np.array([self.x0, self.y0])) * self.scale - 0.5
+
+    def to_full(self, uv: np.ndarray) -> np.ndarray:
+        """Crop pixels ``(..., 2)`` to full-image pixels."""
+        uv = np.asarray(uv, dtype=np.float64)
+        return (uv + 0.5) / self.scale + np.array([self.x0, self.y0]) - 0.5
+
+    def as_array(self) -> np.ndarray:
+        """(x0, y0, width, height, out_w, out_h) as float64 (for batching)."""
+        return np.array([self.x0, self.y0, self.width, self.height, self.out_w, self.out_h], float)
+
+    @classmethod
+    def from_array(cls, a: np.ndarray) -> CropTransform:
+        a = np.asarray(a, dtype=np.float64)
+        return cls(float(a[0]), float(a[1]), float(a[2]), float(a[3]), int(a[4]), int(a[5]))
+
+    @classmethod
+    def full_image(cls, width: int, height: int, out_w: int, out_h: int) -> CropTransform:
+        """The smallest aspect-keeping window holding the whole image, centred."""
+        return crop_window(
+            np.array([-0.5, -0.5, width - 0.5, height - 0.5]), (out_w, out_h), scale=1.0
+        )
+
+
+#: The brief's second name for the same thing.
+CropBox = CropTransform
+
+
+def crop_window(
+    box: np.ndarray,
+    out_size: tuple[int, int],
+    scale: float = 1.25,
+    jitter: tuple[float, float] | None = None,
+    rng: np.random.Generator | None = None,
+) -> CropTransform:
+    """The square-ish window about a box, with the network input's aspect ratio.
+
+    ``box`` is (x_min, y_min, x_max, y_max) in full-image pixels, ``out_size`` the
+    network input ``(width, height)``. The window is ``scale`` times the box's
+    larger side (measured in the input's aspect) and centred on the box.
+    ``jitter = (shift, zoom)`` moves the centre by up to ``shift`` window sizes and
+    multiplies the size by a factor in ``[1/(1+zoom), 1+zoom]`` (log-uniform),
+    drawn from ``rng``: the training-time stand-in for detector errors.
+    """
+    x_min, y_min, x_max, y_max = (float(v) for v in np.asarray(box, dtype=np.float64)[:4])
+    out_w, out_h = int(out_size[0]), int(out_size[1])
+    aspect = out_w / out_h
+    bw, bh = max(x_max - x_min, 1.0), max(y_max - y_min, 1.0)
+    w = scale * max(bw, bh * aspect)
+    cx, cy = 0.5 * (x_min + x_max), 0.5 * (y_min + y_max)
+    if jitter is not None:
+        rng = np.random.default_rng() if rng is None else rng
+        shift, zoom = jitter
+        w *= float(np.exp(rng.uniform(-np.log1p(zoom), np.log1p(zoom))))
+        cx += float(rng.uniform(-shift, shift)) * w
+        cy += float(rng.uniform(-shift, shift)) * w / aspect
+    h = w / aspect
+    # Centre (cx, cy) is a pixel coordinate; the window's continuous left edge is
+    # half a width to the left of it, plus the half pixel of the convention.
+    return CropTransform(cx + 0.5 - 0.5 * w, cy + 0.5 - 0.5 * h, w, h, out_w, out_h)
+
+
+def apply_crop(
+    img: np.ndarray, crop: CropTransform, out_size: tuple[int, int] | None = None
+) -> np.ndarray:
+    """Cut ``crop`` out of ``img`` and resize it to ``(out_w, out_h)``.
+
+    Outside the image is padded with 0. When the window is shrunk by 2x or more,
+    the covered region is first area-averaged by the integer factor (exact in the
+    pixel-centre convention) so that the bilinear warp does not alias.
+    """
+    out_w, out_h = (crop.out_w, crop.out_h) if out_size is None else out_size
+    if (out_w, out_h) != (crop.out_w, crop.out_h):
+        crop = CropTransform(crop.x0, crop.y0, crop.width, crop.height, out_w, out_h)
+    img = np.asarray(img)
+    M = crop.matrix
+    k = int(np.floor(1.0 / crop.scale))
+    if k >= 2:
+        h, w = img.shape[:2]
+        # integer region of the source that the window touches, with a margin
+        c0 = max(0, int(np.floor(crop.x0)) - k)
+        r0 = max(0, int(np.floor(crop.y0)) - k)
+        c1 = min(w, int(np.ceil(crop.x0 + crop.width)) + k)
+        r1 = min(h, int(np.ceil(crop.y0 + crop.height)) + k)
+        if c1 - c0 >= k and r1 - r0 >= k:
+            c1 = c0 + (c1 - c0) // k * k
+            r1 = r0 + (r1 - r0) // k * k
+            roi = img[r0:r1, c0:c1]
+            small = cv2.resize(roi, ((c1 - c0) // k, (r1 - r0) // k), interpolation=cv2.INTER_AREA)
+            # small pixel j has its centre at source pixel c0 + j k + (k - 1) / 2
+            A = np.array([[k, 0.0, c0 + (k - 1) / 2], [0.0, k, r0 + (k - 1) / 2]])
+            M = np.concatenate([M[:, :2] @ A[:, :2], (M[:, :2] @ A[:, 2] + M[:, 2])[:, None]], 1)
+            img = small
+    return cv2.warpAffine(
+        img,
+        M,
+        (out_w, out_h),
+        flags=cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_CONSTANT,
+        borderValue=0,
+    )
+
+
+def crop_box(box: np.ndarray, crop: CropTransform) -> np.ndarray:
+    """A full-image box (x_min, y_min, x_max, y_max) in crop pixels."""
+    b = np.asarray(box, dtype=np.float64)
+    return np.concatenate([crop.to_crop(b[..., :2]), crop.to_crop(b[..., 2:])], axis=-1)
+
+
+# --------------------------------------------------------------------------- histograms
+
+
+def histogram_match(img: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """Match the gray-level histogram of ``img`` to ``reference`` (8-bit in and out)."""
+    from skimage.exposure import match_histograms
+
+    out = match_histograms(np.asarray(img), np.asarray(reference))
+    return np.clip(np.rint(out), 0, 255).astype(np.uint8)
+
+
+def _cdf_u8(img: np.ndarray) -> np.ndarray:
+    hist = np.bincount(np.asarray(img, dtype=np.uint8).ravel(), minlength=256).astype(np.float64)
+    c = np.cumsum(hist)
+    return c / c[-1]
+
+
+@dataclass(frozen=True)
+class HistogramMatcher:
+    """Histogram matching to a target domain described by its mean CDF.
+
+    Built once from a sample of target-domain images (``from_images``), then
+    applied to every source image by a 256-entry lookup table: each gray level
+    goes to the target level with the same cumulative frequency (the same rule as
+    ``skimage.exposure.match_histograms``, with the reference CDF averaged over
+    the sample instead of taken from one image).
+    """
+
+    target_cdf: tuple[float, ...]
+
+    @classmethod
+    def from_images(cls, images) -> HistogramMatcher:
+        """Mean CDF of an iterable of 8-bit images."""
+        cdfs = [_cdf_u8(im) for im in images]
+        if not cdfs:
+            raise ValueError("HistogramMatcher needs at least one target image")
+        return cls(tuple(float(v) for v in np.mean(cdfs, axis=0)))
+
+    def lut(self, img: np.ndarray) -> np.ndarray:
+        """The 256-entry uint8 lookup table for this source image."""
+        src = _cdf_u8(img)
+        tgt = np.asarray(self.target_cdf)
+        # target level whose CDF equals the source CDF (interpolated, monotone)
+        levels = np.interp(src, tgt, np.arange(256, dtype=np.float64))
+        return np.clip(np.rint(levels), 0, 255).astype(np.uint8)
+
+    def __call__(self, img: np.ndarray) -> np.ndarray:
+        img = np.asarray(img)
+        if img.dtype != np.uint8:
+            img = to_uint8(img)
+        return self.lut(img)[img]
+
+    def to_dict(self) -> dict:
+        return {"target_cdf": list(self.target_cdf)}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> HistogramMatcher:
+        cdf = np.asarray(d["target_cdf"], dtype=np.float64)
+        if cdf.shape != (256,) or np.any(np.diff(cdf) < -1e-12):
+            raise ValueError("target_cdf must be 256 non-decreasing values")
+        return cls(tuple(float(v) for v in cdf))

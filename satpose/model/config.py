@@ -1,0 +1,79 @@
+"""Configuration of the pose network and the detector (pydantic, validated).
+
+Every architecture choice the tuner searches (dropout, depth, d_model, heads) is a
+plain field here.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+
+class PoseNetConfig(BaseModel):
+    """The dual-channel transformer (paper IV.C, IV.D).
+
+    ``level_t`` / ``level_r`` index the backbone's feature levels (timm
+    ``features_only``; for EfficientNet 0..4 are strides 2, 4, 8, 16, 32): P_t feeds
+    the translation channel, P_r the orientation channel, and they must differ.
+    """
+
+    model_config = ConfigDict(extra="forbid")
+
+    name: str = "dual_transformer"
+    backbone: str = "efficientnet_b0"
+    in_chans: int = Field(1, ge=1)
+    input_size: tuple[int, int] = (160, 160)  # (height, width) of the crop
+    level_t: int = Field(3, ge=0)
+    level_r: int = Field(4, ge=0)
+    d_model: int = Field(128, ge=8)
+    nhead: int = Field(4, ge=1)
+    num_encoder_layers: int = Field(2, ge=1)
+    num_decoder_layers: int = Field(2, ge=1)
+    dim_feedforward: int = Field(256, ge=8)
+    dropout: float = Field(0.1, ge=0.0, lt=1.0)
+    num_queries: int = Field(4, ge=1)
+    head_hidden: int = Field(256, ge=8)
+    head_dropout: float = Field(0.1, ge=0.0, lt=1.0)
+    norm_first: bool = True
+    drop_path_rate: float = Field(0.0, ge=0.0, lt=1.0)
+
+    @model_validator(mode="after")
+    def _check(self) -> PoseNetConfig:
+        if self.level_t == self.level_r:
+            raise ValueError("level_t and level_r must be different feature levels")
+        if self.d_model % 4:
+            raise ValueError(f"d_model {self.d_model} must be divisible by 4 (2-D encoding)")
+        if self.d_model % self.nhead:
+            raise ValueError(f"d_model {self.d_model} is not divisible by nhead {self.nhead}")
+        if min(self.input_size) < 32:
+            raise ValueError("input_size must be at least 32 x 32")
+        return self
+
+
+class DetectorConfig(BaseModel):
+    """The spacecraft detector on the downscaled full image.
+
+    ``input_size`` is (height, width); ``levels`` are the two backbone levels fused
+    (finer one first) for the dense box head.
+    """
+
+    model_config = ConfigDict(extra="forbid")
+
+    name: str = "box_detector"
+    backbone: str = "tinynet_d"
+    in_chans: int = Field(1, ge=1)
+    input_size: tuple[int, int] = (160, 256)
+    levels: tuple[int, int] = (2, 3)
+    channels: int = Field(64, ge=8)
+    head: Literal["dense"] = "dense"
+    drop_path_rate: float = Field(0.0, ge=0.0, lt=1.0)
+
+    @model_validator(mode="after")
+    def _check(self) -> DetectorConfig:
+        if self.levels[0] >= self.levels[1]:
+            raise ValueError("detector levels must be (finer, coarser), e.g. (2, 3)")
+        if min(self.input_size) < 32:
+            raise ValueError("input_size must be at least 32 x 32")
+        return self
