@@ -41,6 +41,9 @@ def _register() -> None:
     app.command("report")(report.command)
     app.command("export")(export.command)
     app.command("demo")(demo.command)
+    from satpose.cli import tune
+
+    app.command("tune")(tune.command)
 
 
 _register()
