@@ -300,6 +300,23 @@ def test_summarize_hand_computed():
         summarize([])
 
 
+def test_non_finite_prediction_voids_pose_statistics():
+    f, q_est, r_est, q_gt, r_gt, box_est, box_gt = _example()
+    q_est = q_est.copy()
+    q_est[1] = np.nan  # a diverged network
+    box_est = box_est.copy()
+    box_est[0] = np.nan  # a missed detection
+    rows = per_image_table(f, q_est, r_est, q_gt, r_gt, box_est, box_gt)
+    assert math.isnan(rows[1]["e_rot_deg"]) and math.isnan(rows[1]["score_speed"])
+    assert rows[0]["iou"] == 0.0
+    s = summarize(rows)
+    assert s["speed_score"] is None and s["speedplus_score"] is None
+    assert s["table2"]["mean_rot_deg"] is None and s["table2"]["median_rot_deg"] is None
+    assert s["table2"]["mean_t_m"] == pytest.approx(5.3 / 3)  # translations were fine
+    assert s["table2"]["mean_iou"] == pytest.approx((0 + 1 + 0.04) / 3)
+    json.dumps(s, allow_nan=False)
+
+
 def test_summary_score_matches_speed_score():
     rng = np.random.default_rng(3)
     q_gt = random_quaternions(50, rng)

@@ -75,8 +75,9 @@ def per_image_table(
 ) -> list[dict[str, Any]]:
     """Rows of ``per_image.csv`` (one dict per image, keys :data:`PER_IMAGE_COLUMNS`).
 
-    Arrays are batch-first (q ``(N, 4)``, r ``(N, 3)``, boxes ``(N, 4)``); without
-    boxes the box columns and ``iou`` are NaN.
+    Arrays are batch-first (q ``(N, 4)``, r ``(N, 3)``, boxes ``(N, 4)``). Without
+    ground-truth boxes the box columns and ``iou`` are NaN; a NaN estimated box
+    against a real one is a missed detection and scores IoU 0.
     """
     n = len(filenames)
     q_est, q_gt = (np.asarray(x, dtype=np.float64).reshape(n, 4) for x in (q_est, q_gt))
@@ -84,8 +85,9 @@ def per_image_table(
     nan_boxes = np.full((n, 4), np.nan)
     b_est = nan_boxes if box_est is None else np.asarray(box_est, np.float64).reshape(n, 4)
     b_gt = nan_boxes if box_gt is None else np.asarray(box_gt, np.float64).reshape(n, 4)
+    missed = np.isnan(b_est).any(axis=1) & np.isfinite(b_gt).all(axis=1)
     cols: dict[str, np.ndarray] = {
-        "iou": np.asarray(bbox_iou(b_est, b_gt)).reshape(n),
+        "iou": np.where(missed, 0.0, np.asarray(bbox_iou(b_est, b_gt)).reshape(n)),
         "e_rot_deg": np.asarray(rotation_error_deg(q_est, q_gt)).reshape(n),
         "e_t_m": np.asarray(translation_error_m(r_est, r_gt)).reshape(n),
         "e_t_rel": np.asarray(relative_translation_error(r_est, r_gt)).reshape(n),
@@ -169,9 +171,14 @@ def _column(per_image: Sequence[Mapping[str, Any]] | Mapping[str, Any], name: st
     return np.array([row[name] for row in per_image], dtype=np.float64)
 
 
-def _stat(fn, x: np.ndarray) -> float | None:
-    """Mean / median over the finite values; None (JSON null) when there are none."""
-    x = x[np.isfinite(x)]
+def _stat(fn, x: np.ndarray, *, skip_nan: bool) -> float | None:
+    """Mean / median, or None (JSON null) when it has no value: with ``skip_nan`` when
+    no value is finite, otherwise when any value is not."""
+    finite = np.isfinite(x)
+    if skip_nan:
+        x = x[finite]
+    elif not finite.all():
+        return None
     return float(fn(x)) if x.size else None
 
 
@@ -186,10 +193,10 @@ def summarize(
     the mean / median relative translation error.
 
     ``per_image`` is a list of rows (:func:`per_image_table`,
-    :func:`read_per_image_csv`) or a mapping of column name to array. Statistics skip
-    NaN (images without boxes); a statistic with no finite value is None. Scores are
-    NaN-aware too, so a missing prediction must be scored by the caller (e.g. as a
-    large error) if it should count against the method.
+    :func:`read_per_image_csv`) or a mapping of column name to array. IoU statistics
+    skip NaN (images without a ground-truth box) and are None without any box. Pose
+    statistics and scores never skip: one non-finite pose (a diverged network) makes
+    them None, so a broken model can never look better than a working one.
     """
     n = len(_column(per_image, "e_rot_deg"))
     if n == 0:
@@ -201,17 +208,17 @@ def summarize(
     return {
         "n": n,
         "table2": {
-            "mean_iou": _stat(np.mean, iou),
-            "median_iou": _stat(np.median, iou),
-            "mean_rot_deg": _stat(np.mean, rot),
-            "median_rot_deg": _stat(np.median, rot),
-            "mean_t_m": _stat(np.mean, t),
-            "median_t_m": _stat(np.median, t),
+            "mean_iou": _stat(np.mean, iou, skip_nan=True),
+            "median_iou": _stat(np.median, iou, skip_nan=True),
+            "mean_rot_deg": _stat(np.mean, rot, skip_nan=False),
+            "median_rot_deg": _stat(np.median, rot, skip_nan=False),
+            "mean_t_m": _stat(np.mean, t, skip_nan=False),
+            "median_t_m": _stat(np.median, t, skip_nan=False),
         },
-        "speed_score": _stat(np.mean, _column(per_image, "score_speed")),
-        "speedplus_score": _stat(np.mean, _column(per_image, "score_speedplus")),
-        "mean_t_rel": _stat(np.mean, t_rel),
-        "median_t_rel": _stat(np.median, t_rel),
+        "speed_score": _stat(np.mean, _column(per_image, "score_speed"), skip_nan=False),
+        "speedplus_score": _stat(np.mean, _column(per_image, "score_speedplus"), skip_nan=False),
+        "mean_t_rel": _stat(np.mean, t_rel, skip_nan=False),
+        "median_t_rel": _stat(np.median, t_rel, skip_nan=False),
         "split": split,
         "dataset": dataset,
     }
