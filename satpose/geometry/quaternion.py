@@ -88,9 +88,9 @@ def quat_from_matrix(R: np.ndarray) -> np.ndarray:
 def angle_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Geodesic angle in radians between attitudes, in [0, pi]; q and -q are equal.
 
-    Uses ``2 atan2(|a x b|, |<a, b>|)`` on normalised inputs instead of
-    ``2 arccos(|<a, b>|)``: the same value, but accurate near 0 and pi, where
-    arccos loses half the digits.
+    Uses ``2 atan2(|vec(conj(a) b)|, |<a, b>|)`` on normalised inputs instead of
+    ``2 arccos(|<a, b>|)``: the same value, but accurate to rounding near 0, where
+    arccos of a dot product close to 1 loses half the digits.
     """
     a = normalize(a)
     b = normalize(b)

@@ -36,8 +36,8 @@ def rotation_error_rad(q_est: np.ndarray, q_gt: np.ndarray) -> np.ndarray | np.f
     """Geodesic attitude error ``2 arccos(|<q_est, q_gt>|)`` in radians, in [0, pi].
 
     Evaluated as ``2 atan2(|vec(d)|, |w(d)|)`` with ``d = conj(q_est) * q_gt``: the
-    same angle, but exact to rounding near 0 and pi where arccos of a dot product
-    loses half its digits (an error of 1e-6 deg is resolved, not rounded to 0).
+    same angle, but exact to rounding near 0, where arccos of a dot product close to
+    1 loses half its digits (1e-8 rad comes out as 1e-8, not 0).
     atan2 is unchanged when both arguments scale, so non-unit quaternions need no
     normalisation (only non-zero length); q and -q give the same error.
     """

@@ -108,12 +108,12 @@ def per_image_table(
     for names, arr in blocks:
         for j, name in enumerate(names):
             cols[name] = arr[:, j]
-    rows = []
-    for i, fname in enumerate(filenames):
-        row: dict[str, Any] = {"filename": str(fname)}
-        row.update({c: float(cols[c][i]) for c in PER_IMAGE_COLUMNS[1:]})
-        rows.append(row)
-    return rows
+    names = PER_IMAGE_COLUMNS[1:]
+    values = zip(*(np.asarray(cols[c], dtype=np.float64).tolist() for c in names), strict=True)
+    return [
+        {"filename": str(fname), **dict(zip(names, vals, strict=True))}
+        for fname, vals in zip(filenames, values, strict=True)
+    ]
 
 
 def _fmt(x: Any) -> str:
