@@ -169,6 +169,8 @@ def test_from_json_bad_files_name_the_file(tmp_path, text, reason):
 def test_from_json_missing_file(tmp_path):
     with pytest.raises(SatposeError, match="camera.json"):
         Camera.from_json(tmp_path / "camera.json")
+    with pytest.raises(SatposeError, match="'speed', 'speedplus' or an existing camera.json"):
+        Camera.from_name("speedplsu")
 
 
 def test_scaled_camera():
@@ -259,9 +261,12 @@ def test_far_off_axis_points_are_not_folded_into_the_image():
     assert valid0.all() and uv0[0, 0] == pytest.approx(960 + 3 * Camera.speed().fx)
 
 
-def test_bbox_of_points_ignores_nan():
-    uv = np.array([[[1.0, 5.0], [np.nan, np.nan], [4.0, 2.0]]])
-    np.testing.assert_array_equal(bbox_of_points(uv), [[1.0, 2.0, 4.0, 5.0]])
+def test_bbox_of_points_ignores_nan(recwarn):
+    uv = np.array([[[1.0, 5.0], [np.nan, np.nan], [4.0, 2.0]], [[np.nan, np.nan]] * 3])
+    box = bbox_of_points(uv)
+    np.testing.assert_array_equal(box[0], [1.0, 2.0, 4.0, 5.0])
+    assert np.isnan(box[1]).all()  # nothing in view: no box, and no warning
+    assert not [w for w in recwarn if issubclass(w.category, RuntimeWarning)]
 
 
 # --- projection: properties ------------------------------------------------------

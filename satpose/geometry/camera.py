@@ -154,6 +154,8 @@ class Camera:
             return cls.speed()
         if str(name) == "speedplus":
             return cls.speedplus()
+        if not Path(name).is_file():
+            raise SatposeError(f"{name}: not 'speed', 'speedplus' or an existing camera.json")
         return cls.from_json(name)
 
     def to_json_dict(self) -> dict:

@@ -8,6 +8,8 @@ tests check it against ``cv2.projectPoints``.
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 from satpose.geometry.camera import Camera
@@ -122,5 +124,8 @@ def backproject(uv: np.ndarray, depth: np.ndarray, camera: Camera) -> np.ndarray
 
 def bbox_of_points(uv: np.ndarray) -> np.ndarray:
     """Axis-aligned box ``(..., 4)`` (x_min, y_min, x_max, y_max) of pixels ``(..., M, 2)``,
-    ignoring NaN points."""
-    return np.concatenate([np.nanmin(uv, axis=-2), np.nanmax(uv, axis=-2)], axis=-1)
+    ignoring NaN points (NaN when no point is valid)."""
+    uv = np.asarray(uv, dtype=np.float64)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows give NaN: intended
+        return np.concatenate([np.nanmin(uv, axis=-2), np.nanmax(uv, axis=-2)], axis=-1)
