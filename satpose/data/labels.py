@@ -31,6 +31,7 @@ Q_KEY: dict[str, str] = {"speed": "q_vbs2tango", "speedplus": "q_vbs2tango_true"
 R_KEY = "r_Vo2To_vbs_true"
 FILENAME_KEY = "filename"
 _STANDARD = {FILENAME_KEY, R_KEY, *Q_KEY.values()}
+_NUM = (int, float)
 
 
 @dataclass
@@ -50,10 +51,11 @@ class Label:
 def _vector(value: Any, n: int, key: str, where: str) -> np.ndarray | None:
     if value is None:
         return None
+    # exact type tests: json gives int / float, and bool (a subclass of int) is refused
     if (
-        not isinstance(value, list | tuple)
+        type(value) not in (list, tuple)
         or len(value) != n
-        or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
+        or any(type(v) not in _NUM for v in value)
     ):
         raise SatposeError(f"{where}: {key} must be a list of {n} numbers, got {value!r}")
     return np.asarray(value, dtype=np.float64)

@@ -22,7 +22,7 @@ are the label file's stem (``train``).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path, PurePosixPath, PureWindowsPath
+from pathlib import Path, PurePosixPath
 
 from satpose.data.labels import Label, Layout, atomic_write_text, read_labels, write_labels
 from satpose.errors import SatposeError
@@ -68,16 +68,16 @@ def split_paths(root: Path, layout: Layout, split: str) -> SplitPaths:
 
 
 def unsafe_filename(name: str) -> str | None:
-    """Why ``name`` would escape its image folder (absolute, drive, ``..``), else None."""
-    if (
-        PurePosixPath(name).is_absolute()
-        or PureWindowsPath(name).is_absolute()
-        or name[:1] in "/\\"
-    ):
+    """Why ``name`` would escape its image folder (absolute, drive, ``..``), else None.
+
+    Plain string tests (not pathlib), for both separators: fast enough for every
+    label of a big split.
+    """
+    if name[:1] in ("/", "\\"):
         return "absolute path"
-    if PureWindowsPath(name).drive:
+    if name[1:2] == ":" and name[:1].isalpha():
         return "path with a drive"
-    if ".." in PureWindowsPath(name).parts or ".." in PurePosixPath(name).parts:
+    if ".." in name.replace("\\", "/").split("/"):
         return "path with '..'"
     return None
 

@@ -10,7 +10,7 @@ decoding can be limited to a random sample.
 
 from __future__ import annotations
 
-import json
+import os
 import struct
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -152,7 +152,7 @@ class ImageHeader:
     complete: bool  # the file ends with the format's end marker
 
 
-def read_image_header(path: Path) -> ImageHeader | None:
+def read_image_header(path: str | Path) -> ImageHeader | None:
     """Size, channels and bit depth of a PNG or JPEG from its header, and whether
     its end marker is present. None for other formats; ValueError for a PNG / JPEG
     whose header is damaged."""
@@ -193,14 +193,14 @@ def read_image_header(path: Path) -> ImageHeader | None:
                 if length < 2:
                     raise ValueError("JPEG segment length is invalid")
                 f.seek(length - 2, 1)
-    suffix = Path(path).suffix.lower()
+    suffix = os.path.splitext(path)[1].lower()
     if suffix in (".jpg", ".jpeg", ".png"):
         raise ValueError(f"not a {'PNG' if suffix == '.png' else 'JPEG'} file (bad signature)")
     return None
 
 
 def _image_problems(
-    path: Path, camera: Camera, *, decode: bool, imread: Callable
+    path: str | Path, camera: Camera, *, decode: bool, imread: Callable
 ) -> tuple[list[Problem], bool, bool]:
     """Problems of one image; also whether its header was read and whether it was decoded.
 
@@ -250,7 +250,7 @@ def _image_problems(
     return out, header is not None, decode
 
 
-def _imread(path: Path):
+def _imread(path: str | Path):
     import cv2
 
     return cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
@@ -428,8 +428,10 @@ def _extra_problems(lb: Label, shown: str, camera: Camera, root: Path) -> list[P
     return out
 
 
-def _load_rows(label_file: Path, shown: str) -> tuple[list[Label], list[Problem], int]:
-    """Labels of one file, a problem for each bad row, and the number of rows."""
+def _load_rows(label_file: Path, layout: str) -> tuple[list[Label], list[Problem], int]:
+    """Labels of one file, a problem for each bad row (and for rows that use the other
+    layout's quaternion key), and the number of rows."""
+    shown = str(label_file)
     try:
         data = read_json(label_file)
     except SatposeError as e:
@@ -437,6 +439,8 @@ def _load_rows(label_file: Path, shown: str) -> tuple[list[Label], list[Problem]
     if not isinstance(data, list):
         return [], [Problem(shown, "expected a JSON list of labels", "label_file")], 0
     labels, problems = [], []
+    other = Q_KEY["speedplus" if layout == "speed" else "speed"]
+    n_other = 0
     for i, d in enumerate(data):
         try:
             labels.append(label_from_dict(d, source=f"row {i}"))
@@ -445,18 +449,12 @@ def _load_rows(label_file: Path, shown: str) -> tuple[list[Label], list[Problem]
             problems.append(
                 Problem(shown, str(e), "label_row", name if isinstance(name, str) else "")
             )
+        else:
+            n_other += other in d
+    if n_other:
+        reason = f"{n_other} label(s) use {other}; {layout} files use {Q_KEY[layout]}"
+        problems.append(Problem(shown, reason, "q_key"))
     return labels, problems, len(data)
-
-
-def _wrong_key_count(label_file: Path, layout: str) -> int:
-    other = Q_KEY["speedplus" if layout == "speed" else "speed"]
-    try:
-        data = json.loads(label_file.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return 0
-    return (
-        sum(1 for d in data if isinstance(d, dict) and other in d) if isinstance(data, list) else 0
-    )
 
 
 def validate_dataset(
@@ -482,22 +480,13 @@ def validate_dataset(
     ds = Dataset.open(root)
     names = [ds.resolve(s) for s in splits] if splits else ds.split_names()
     report = Report(str(root), ds.layout, ds.camera)
-    jobs: list[tuple[Path, str]] = []  # images to check
+    jobs: list[str] = []  # images to check
     for name in names:
         paths = split_paths(root, ds.layout, name)
-        shown = str(paths.label_file)
-        labels, problems, n_rows = _load_rows(paths.label_file, shown)
+        shown, image_dir = str(paths.label_file), str(paths.image_dir)
+        labels, problems, n_rows = _load_rows(paths.label_file, ds.layout)
         report.splits[name] = n_rows
         report.problems += problems
-        if n := _wrong_key_count(paths.label_file, ds.layout):
-            other = Q_KEY["speedplus" if ds.layout == "speed" else "speed"]
-            report.problems.append(
-                Problem(
-                    shown,
-                    f"{n} label(s) use {other}; {ds.layout} files use {Q_KEY[ds.layout]}",
-                    "q_key",
-                )
-            )
         seen: dict[str, int] = {}
         for i, lb in enumerate(labels):
             if lb.filename in seen:
@@ -521,7 +510,7 @@ def validate_dataset(
                     )
                 )
                 continue
-            jobs.append((paths.image_dir / lb.filename, lb.filename))
+            jobs.append(os.path.join(image_dir, lb.filename))  # str: 15k Paths cost 0.3 s
             report.problems += _extra_problems(lb, shown, ds.camera, root)
         report.problems += _pose_problems(labels, shown, ds.camera)
 
@@ -533,7 +522,7 @@ def validate_dataset(
         to_decode[rng.choice(len(jobs), size=min(sample, len(jobs)), replace=False)] = True
     from tqdm import tqdm
 
-    for (path, _), dec in tqdm(
+    for path, dec in tqdm(
         list(zip(jobs, to_decode, strict=True)),
         desc="images",
         unit="img",
