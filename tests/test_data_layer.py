@@ -336,3 +336,22 @@ def test_example_poses_are_in_frame_and_labels_consistent(tmp_path: Path) -> Non
         mask = cv2.imread(str(root / lb.extra["mask"]), cv2.IMREAD_GRAYSCALE)
         ys, xs = np.nonzero(mask)
         assert [xs.min(), ys.min(), xs.max(), ys.max()] == [x0, y0, x1, y1]
+
+
+@pytest.mark.parametrize(
+    ("name", "unsafe"),
+    [
+        ("img000001.jpg", False),
+        ("sub/img..1.jpg", False),
+        ("..", True),
+        ("a/../../b.jpg", True),
+        ("a\\..\\b.jpg", True),
+        ("/abs.jpg", True),
+        ("\\\\server\\x.jpg", True),
+        ("C:\\x.jpg", True),
+    ],
+)
+def test_unsafe_filename(name, unsafe) -> None:
+    from satpose.data.layout import unsafe_filename
+
+    assert (unsafe_filename(name) is not None) == unsafe
