@@ -27,6 +27,7 @@ def command(
         None,
         help="Dataset root (SPEED: train.json + images/; SPEED+: camera.json + <domain>/).",
         show_default=False,
+        metavar="PATH",
     ),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON document instead of text."),
     decode: DecodeMode = typer.Option(
@@ -40,11 +41,13 @@ def command(
     split: list[str] = typer.Option(
         None,
         "--split",
+        metavar="NAME",
         help="Check only this split (repeatable; SPEED+ aliases: train, validation, lightbox...).",
     ),
     example: Path | None = typer.Option(
         None,
         "--example",
+        metavar="DIR",
         help="Write a small example dataset to this folder first, then validate it.",
         show_default=False,
     ),
@@ -54,7 +57,7 @@ def command(
 ) -> None:
     """Check a SPEED or SPEED+ dataset: label files and fields, poses, images, satpose's extras.
 
-    Prints each problem as ``file: reason`` and a summary line. Exit code 0 when
+    Prints each problem as 'file: reason', then a summary line. Exit code 0 when
     clean, 1 when problems were found, 2 when PATH is not a usable dataset.
     """
     from satpose.data.validate import validate_dataset
@@ -80,6 +83,9 @@ def command(
         )
     except SatposeError as e:
         typer.secho(f"error: {e}", err=True, fg="red")
+        raise typer.Exit(2) from None
+    except OSError as e:  # e.g. --example DIR not writable
+        typer.secho(f"error: {e.filename or path}: {e.strerror or e}", err=True, fg="red")
         raise typer.Exit(2) from None
     if as_json:
         typer.echo(json.dumps(report.to_dict(), indent=2))
