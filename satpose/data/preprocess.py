@@ -73,12 +73,13 @@ def synthetic_camera_effects(
 # --------------------------------------------------------------------------- segmentation
 
 
-def _largest_component(mask: np.ndarray) -> np.ndarray:
-    n, lab, stats, _ = cv2.connectedComponentsWithStats(mask.astype(np.uint8), connectivity=8)
+def _best_component(fg: np.ndarray, energy: np.ndarray) -> np.ndarray:
+    """The connected component of ``fg`` with the largest summed ``energy``."""
+    n, lab = cv2.connectedComponents(fg.astype(np.uint8), connectivity=8)
     if n <= 1:
-        return np.zeros(mask.shape, dtype=bool)
-    best = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-    return lab == best
+        return np.zeros(fg.shape, dtype=bool)
+    score = np.bincount(lab.ravel(), weights=energy.ravel(), minlength=n)[1:]
+    return lab == 1 + int(np.argmax(score))
 
 
 def _fill_holes(mask: np.ndarray) -> np.ndarray:
@@ -90,49 +91,50 @@ def _fill_holes(mask: np.ndarray) -> np.ndarray:
 
 
 def segment_spacecraft(
-    img: np.ndarray, *, work_size: int = 480, earth_fraction: float = 0.08
+    img: np.ndarray, *, work_size: int = 480, k_intensity: float = 4.0, k_edge: float = 6.0
 ) -> np.ndarray:
     """Boolean foreground mask of the spacecraft against black space or the Earth.
 
-    On a copy downscaled to ``work_size`` pixels on its long side:
+    Classical, on a copy downscaled to ``work_size`` pixels on its long side and
+    blurred (sigma 1):
 
-    - black background (fewer than ``earth_fraction`` of the pixels above Otsu's
-      threshold of the non-dark pixels): Otsu threshold on intensity;
-    - Earth in the background: the Earth is smooth (clouds, oceans) while the
-      spacecraft has sharp edges and specular facets, so threshold the local
-      gradient magnitude (Otsu) instead, then close the edges into a region.
+    1. background estimate: a wide median of a 4x-downscaled copy (removes the
+       spacecraft, keeps glare gradients and the large-scale Earth);
+    2. foreground: pixels whose residual exceeds ``k_intensity`` robust noise
+       sigmas (MAD), or whose gradient exceeds ``k_edge`` times the median
+       gradient (the spacecraft's edges are sharp, the Earth's clouds are soft);
+    3. closing and opening, then the connected component with the largest summed
+       gradient (edge energy), with its holes filled; upscaled to the input size.
 
-    Then morphological opening/closing, the largest connected component, holes
-    filled, and upscaling to the input size.
+    Works well on black backgrounds; against the Earth it is a rough cue (the
+    learned detector gives the crop; see docs/model.md for measured IoUs).
     """
-    x = to_uint8(to_float(img)) if np.asarray(img).dtype != np.uint8 else np.asarray(img)
+    x = np.asarray(img)
     if x.ndim == 3:
         x = cv2.cvtColor(x, cv2.COLOR_BGR2GRAY)
+    if x.dtype != np.uint8:
+        x = to_uint8(to_float(x))
     h, w = x.shape
     f = min(1.0, work_size / max(h, w))
-    small = cv2.resize(
-        x, (max(1, round(w * f)), max(1, round(h * f))), interpolation=cv2.INTER_AREA
+    sw, sh = max(8, round(w * f)), max(8, round(h * f))
+    s = cv2.resize(x, (sw, sh), interpolation=cv2.INTER_AREA).astype(np.float32)
+    s = cv2.GaussianBlur(s, (5, 5), 1.0)
+    coarse = cv2.resize(s, (max(2, sw // 4), max(2, sh // 4)), interpolation=cv2.INTER_AREA)
+    k = max(3, (min(coarse.shape) // 3) | 1)
+    bg = cv2.medianBlur(np.clip(coarse, 0, 255).astype(np.uint8), min(k, 31)).astype(np.float32)
+    bg = cv2.resize(bg, (sw, sh), interpolation=cv2.INTER_LINEAR)
+    res = s - bg
+    sigma = 1.4826 * float(np.median(np.abs(res - np.median(res)))) + 0.5
+    g = cv2.magnitude(
+        cv2.Sobel(s, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(s, cv2.CV_32F, 0, 1, ksize=3)
     )
-    small = cv2.GaussianBlur(small, (3, 3), 0.8)
-    t, fg = cv2.threshold(small, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
-    nonblack = small > 20
-    earth = nonblack.mean() > earth_fraction and (fg > 0).mean() > earth_fraction
-    if earth:
-        gx = cv2.Sobel(small, cv2.CV_32F, 1, 0, ksize=3)
-        gy = cv2.Sobel(small, cv2.CV_32F, 0, 1, ksize=3)
-        g = cv2.magnitude(gx, gy)
-        g8 = to_uint8(g / max(float(g.max()), 1e-6))
-        _, edges = cv2.threshold(g8, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
-        # Otsu on a mostly smooth gradient image is low; keep only strong edges.
-        strong = g8 > max(float(_), np.percentile(g8, 97))
-        ker = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (7, 7))
-        fg = cv2.morphologyEx(strong.astype(np.uint8), cv2.MORPH_CLOSE, ker, iterations=2)
-    else:
-        fg = (fg > 0).astype(np.uint8)
+    g_typ = 1.4826 * float(np.median(g)) + 0.5
+    fg = (np.abs(res) > k_intensity * sigma) | (g > k_edge * g_typ)
+    ker5 = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))
     ker3 = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
+    fg = cv2.morphologyEx(fg.astype(np.uint8), cv2.MORPH_CLOSE, ker5, iterations=2)
     fg = cv2.morphologyEx(fg, cv2.MORPH_OPEN, ker3)
-    fg = cv2.morphologyEx(fg, cv2.MORPH_CLOSE, ker3, iterations=2)
-    m = _fill_holes(_largest_component(fg))
+    m = _fill_holes(_best_component(fg, g))
     if f < 1.0:
         m = cv2.resize(m.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST).astype(bool)
     return m
@@ -345,8 +347,10 @@ class HistogramMatcher:
         """The 256-entry uint8 lookup table for this source image."""
         src = _cdf_u8(img)
         tgt = np.asarray(self.target_cdf)
-        # target level whose CDF equals the source CDF (interpolated, monotone)
-        levels = np.interp(src, tgt, np.arange(256, dtype=np.float64))
+        # interpolate over the levels the target actually uses (strictly rising CDF),
+        # as skimage does over the template's unique values
+        used = np.diff(np.concatenate([[0.0], tgt])) > 0
+        levels = np.interp(src, tgt[used], np.arange(256, dtype=np.float64)[used])
         return np.clip(np.rint(levels), 0, 255).astype(np.uint8)
 
     def __call__(self, img: np.ndarray) -> np.ndarray:
