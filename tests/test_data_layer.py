@@ -355,3 +355,19 @@ def test_unsafe_filename(name, unsafe) -> None:
     from satpose.data.layout import unsafe_filename
 
     assert (unsafe_filename(name) is not None) == unsafe
+
+
+def test_written_files_are_strict_json_with_usual_permissions(tmp_path: Path) -> None:
+    import os
+
+    extra = {"keypoints": np.array([[1.5, np.nan], [np.inf, 2.0]]), "distance": np.float32(2.5)}
+    f = tmp_path / "train.json"
+    write_labels(f, [Label("a.jpg", np.array([1.0, 0, 0, 0]), None, extra)], layout="speed")
+    d = json.loads(f.read_text(), parse_constant=lambda c: pytest.fail(f"non-standard {c}"))
+    assert d[0]["keypoints"] == [[1.5, None], [None, 2.0]] and d[0]["distance"] == 2.5
+    umask = os.umask(0)
+    os.umask(umask)
+    assert f.stat().st_mode & 0o777 == 0o666 & ~umask
+    for q, r in [(np.array([np.nan, 0, 0, 1.0]), None), (None, np.array([0, 0, np.inf]))]:
+        with pytest.raises(SatposeError, match="a.jpg: .* is not finite"):
+            write_labels(f, [Label("a.jpg", q, r)], layout="speedplus")

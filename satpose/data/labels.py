@@ -12,8 +12,9 @@ standard keys, read satpose's files unchanged.
 from __future__ import annotations
 
 import json
+import math
 import os
-import tempfile
+import secrets
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -86,11 +87,15 @@ def label_from_dict(d: dict, *, source: str = "") -> Label:
 
 
 def _plain(value: Any) -> Any:
-    """JSON-ready copy of an extra value (numpy arrays and scalars to Python)."""
+    """JSON-ready copy of an extra value: numpy arrays and scalars to Python, and
+    non-finite floats (e.g. a keypoint behind the camera) to None, so that the file
+    stays strict JSON that every parser reads."""
     if isinstance(value, np.ndarray):
-        return value.tolist()
+        return _plain(value.tolist())
     if isinstance(value, np.generic):
-        return value.item()
+        value = value.item()
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
     if isinstance(value, dict):
         return {k: _plain(v) for k, v in value.items()}
     if isinstance(value, list | tuple):
@@ -100,16 +105,26 @@ def _plain(value: Any) -> Any:
     return value
 
 
+def _pose_list(value: np.ndarray, n: int, key: str, name: str) -> list[float]:
+    out = [float(v) for v in np.asarray(value, dtype=np.float64).reshape(-1)]
+    if len(out) != n:
+        raise SatposeError(f"{name}: {key} needs {n} values, got {len(out)}")
+    if not all(math.isfinite(v) for v in out):
+        raise SatposeError(f"{name}: {key} is not finite: {out}")
+    return out
+
+
 def label_to_dict(label: Label, layout: Layout) -> dict:
     """The JSON object of ``label`` in ``layout``: standard fields first, in the
-    published order (filename, q, r), extras after; pose fields omitted when None."""
+    published order (filename, q, r), extras after; pose fields omitted when None.
+    A non-finite pose raises SatposeError (it has no place in a label file)."""
     if layout not in Q_KEY:
         raise SatposeError(f"unknown layout {layout!r} (expected 'speed' or 'speedplus')")
     d: dict[str, Any] = {FILENAME_KEY: label.filename}
     if label.q is not None:
-        d[Q_KEY[layout]] = [float(v) for v in np.asarray(label.q).reshape(4)]
+        d[Q_KEY[layout]] = _pose_list(label.q, 4, Q_KEY[layout], label.filename)
     if label.r is not None:
-        d[R_KEY] = [float(v) for v in np.asarray(label.r).reshape(3)]
+        d[R_KEY] = _pose_list(label.r, 3, R_KEY, label.filename)
     for k, v in label.extra.items():
         if k in _STANDARD:
             raise SatposeError(f"{label.filename}: extra field {k!r} clashes with a standard field")
@@ -143,24 +158,19 @@ def read_labels(path: Path) -> list[Label]:
 
 def atomic_write_text(path: Path, text: str) -> None:
     """Write ``text`` to ``path`` through a temporary file in the same folder and
-    ``os.replace``, so a kill never leaves a half-written file; creates parent dirs."""
+    ``os.replace``, so a kill never leaves a half-written file; creates parent dirs.
+    The file gets the usual permissions (0o666 less the umask)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
     try:
         with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
             f.write(text)
         os.replace(tmp, path)
     except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        tmp.unlink(missing_ok=True)
         raise
-
-
-def _dumps(d: dict) -> str:
-    # Non-finite floats are written as NaN / Infinity (Python's json does so and
-    # reads them back) only so that a broken label can be stored for a test; real
-    # datasets never contain them.
-    return json.dumps(d, ensure_ascii=False, allow_nan=True)
 
 
 def write_labels(path: Path, labels: Sequence[Label], *, layout: Layout) -> None:
@@ -169,7 +179,9 @@ def write_labels(path: Path, labels: Sequence[Label], *, layout: Layout) -> None
     Floats are written with Python's shortest round-trip repr, so reading the
     file back gives bit-identical values.
     """
-    rows = [_dumps(label_to_dict(lb, layout)) for lb in labels]
+    rows = [
+        json.dumps(label_to_dict(lb, layout), ensure_ascii=False, allow_nan=False) for lb in labels
+    ]
     atomic_write_text(Path(path), "[\n" + ",\n".join(rows) + "\n]\n" if rows else "[]\n")
 
 

@@ -385,14 +385,15 @@ def _extra_problems(lb: Label, shown: str, camera: Camera, root: Path) -> list[P
             isinstance(k, list)
             and len(k) == len(KEYPOINTS)
             and all(
-                isinstance(p, list) and len(p) == 2 and all(_is_number(v) for v in p) for p in k
+                isinstance(p, list) and len(p) == 2 and all(v is None or _is_number(v) for v in p)
+                for p in k
             )
         )
         if not ok:
             out.append(
                 Problem(
                     shown,
-                    f"keypoints must be {len(KEYPOINTS)} x [u, v] numbers",
+                    f"keypoints must be {len(KEYPOINTS)} x [u, v] numbers (null: not projectable)",
                     "keypoints",
                     lb.filename,
                 )
