@@ -136,7 +136,7 @@ def _speedplus_split_names(root: Path) -> list[str]:
     (``images/<split>/``) is not a domain."""
     has_camera = (root / CAMERA_FILE).is_file()
     names = []
-    for d in sorted(p for p in root.iterdir() if p.is_dir()):
+    for d in sorted(p for p in root.iterdir() if p.is_dir() and not p.name.startswith(".")):
         files = _label_files(d)
         if not files or any((d / "images" / f.stem).is_dir() for f in files):
             continue
