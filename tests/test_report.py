@@ -17,6 +17,7 @@ import pytest
 
 from satpose.data import Label, write_split
 from satpose.evaluation import figures as F
+from satpose.evaluation.predict import camera_to_dict
 from satpose.evaluation.report import PAPER_TABLE2, build_report, gallery_picks
 from satpose.geometry import Camera, random_quaternions
 from satpose.geometry.quaternion import angle_between
@@ -80,7 +81,7 @@ def make_run(root: Path, n: int = 40, seed: int = 0, study: bool = True) -> Path
         "mean_t_rel": float((e_t / dist).mean()),
         "median_t_rel": float(np.median(e_t / dist)),
         "split": "test",
-        "dataset": "synthetic",
+        "dataset": str(root / "data"),
     }
     (ev / "metrics.json").write_text(json.dumps(metrics))
     with (run / "history.csv").open("w", newline="") as f:
@@ -94,7 +95,7 @@ def make_run(root: Path, n: int = 40, seed: int = 0, study: bool = True) -> Path
     for i in range(n):
         cv2.imwrite(str(p.image_dir / f"img{i:03d}.png"), np.full((120, 192), 40, np.uint8))
     (run / "dataset.json").write_text(
-        json.dumps({"root": str(data), "layout": "speed", "camera": CAM.to_json_dict()})
+        json.dumps({"path": str(data), "layout": "speed", "camera": camera_to_dict(CAM)})
     )
     if study:
         sd = root / "study"
@@ -185,6 +186,7 @@ def test_report_without_images_history_or_study_still_renders(tmp_path):
     run = make_run(tmp_path, n=5, study=False)
     (run / "history.csv").unlink()
     (run / "dataset.json").unlink()
+    shutil.rmtree(tmp_path / "data")
     (run / "eval/test/metrics.json").unlink()  # Table II computed from the rows
     files = build_report(run, out=tmp_path / "rep")
     imgs = _images(files.html.read_text())

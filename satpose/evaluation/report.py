@@ -93,7 +93,7 @@ def eval_dir(run: Path, split: str | None) -> Path:
         return found[0]
     for pref in ("test", "validation", "val"):
         for d in found:
-            if d.name == pref:
+            if d.name == pref or d.name.endswith("_" + pref):
                 return d
     return found[0]
 
@@ -162,45 +162,42 @@ def find_study(run: Path, explicit: Path | None = None) -> Path | None:
     return None
 
 
-def image_source(run: Path, split: str, data: Path | None):
-    """(function filename -> image path or None, camera) for the gallery, from the run's
-    ``dataset.json`` (or ``data``); (None, None) when the dataset is not reachable."""
-    root: Path | None = data
-    info: dict = {}
+def image_source(run: Path, split: str, data: Path | None, evaluated: str | None = None):
+    """(function filename -> image path or None, camera) for the gallery; (None, None)
+    when the dataset is not reachable. The dataset is ``data`` if given, else the one
+    evaluated (``metrics.json``'s ``dataset``), else the training set (``dataset.json``)."""
+    roots: list[Path] = [data] if data is not None else []
+    if evaluated:
+        roots.append(Path(evaluated))
     ds_json = run / "dataset.json"
     if ds_json.is_file():
         info = read_json(ds_json)
-        if root is None:
-            for key in ("root", "path", "dataset"):
-                if isinstance(info.get(key), str):
-                    p = Path(info[key])
-                    root = p if p.is_absolute() or p.exists() else run / p
-                    break
-    if root is None or not root.is_dir():
-        return None, None
+        for key in ("path", "root"):
+            if isinstance(info.get(key), str):
+                roots.append(Path(info[key]))
     from satpose.data import Dataset
-    from satpose.geometry import Camera
 
-    camera = None
-    cam = info.get("camera")
-    if isinstance(cam, dict) and "cameraMatrix" in cam:
-        with tempfile.TemporaryDirectory() as tmp:
-            p = Path(tmp) / "camera.json"
-            p.write_text(json.dumps(cam))
-            camera = Camera.from_json(p)
-    try:
-        ds = Dataset.open(root, camera=camera)
-        sp = ds.split(split)
-    except SatposeError:
-        return None, None
-    by_name = {lab.filename: lab for lab in sp.labels}
+    for root in roots:
+        if not root.is_absolute() and not root.exists():
+            root = run / root
+        if not root.is_dir():
+            continue
+        try:
+            ds = Dataset.open(root)
+            sp = ds.split(split)
+        except SatposeError:
+            continue
+        by_name = {lab.filename: lab for lab in sp.labels}
 
-    def locate(filename: str) -> Path | None:
-        lab = by_name.get(filename)
-        p = sp.image_path(lab) if lab is not None else sp.image_dir / filename
-        return p if p.is_file() else None
+        def locate(filename: str, sp=sp, by_name=by_name) -> Path | None:
+            lab = by_name.get(filename)
+            if lab is None:
+                return None
+            p = sp.image_path(lab)
+            return p if p.is_file() else None
 
-    return locate, ds.camera
+        return locate, ds.camera
+    return None, None
 
 
 # ---------------------------------------------------------------------------- sections
@@ -481,7 +478,10 @@ def build_report(
     say("figures")
     sections = [table2_section(metrics), *figure_sections(table)]
     say("gallery")
-    locate, camera = image_source(run, split_name, Path(data) if data else None)
+    evaluated = metrics.get("dataset") if isinstance(metrics.get("dataset"), str) else None
+    locate, camera = image_source(
+        run, metrics.get("split", split_name), Path(data) if data else None, evaluated
+    )
     sections.append(gallery_section(table, locate, camera))
     tr = training_section(run)
     if tr is not None:
@@ -493,10 +493,9 @@ def build_report(
 
     title = f"satpose report: {run.resolve().name}"
     now = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
-    meta = (
-        f"split {split_name} of {metrics.get('dataset', 'the evaluated dataset')}, "
-        f"{len(table)} images; generated {now}"
-    )
+    shown_split = metrics.get("split", split_name)
+    dataset = metrics.get("dataset", "the evaluated dataset")
+    meta = f"split {shown_split} of {dataset}, {len(table)} images; generated {now}"
     say("writing")
     fig_dir = "figures"
     for s in sections:
