@@ -9,6 +9,7 @@ errors that name the key, so a typo never silently falls back to a default.
 
 from __future__ import annotations
 
+import contextlib
 import copy
 from pathlib import Path
 from typing import Any, Literal
@@ -76,8 +77,17 @@ class OptimConfig(_Strict):
     min_lr_ratio: float = Field(0.01, ge=0.0, le=1.0)
     epochs: int = Field(10, ge=1)
     grad_clip: float | None = Field(5.0, gt=0.0)
-    detector_weight: float = Field(1.0, ge=0.0)  # detector loss weight in the joint loss
     max_nonfinite: int = Field(20, ge=0)  # more skipped non-finite batches end the run
+
+
+class LossConfig(_Strict):
+    """Weights of :func:`satpose.training.losses.pose_loss` and the detector loss."""
+
+    t_weight: float = Field(1.0, ge=0.0)
+    q_weight: float = Field(1.0, ge=0.0)
+    rotation: Literal["cosine", "geodesic"] = "cosine"
+    beta: float = Field(0.01, gt=0.0)  # smooth-L1 knee of the translation loss
+    detector_weight: float = Field(1.0, ge=0.0)
 
 
 class RuntimeConfig(_Strict):
@@ -98,6 +108,7 @@ class TrainConfig(_Strict):
     data: DataConfig = DataConfig()
     model: ModelConfig = ModelConfig()
     optim: OptimConfig = OptimConfig()
+    loss: LossConfig = LossConfig()
     runtime: RuntimeConfig = RuntimeConfig()
 
     @property
@@ -211,9 +222,13 @@ def parse_set(items: list[str]) -> dict[str, Any]:
         if not sep or not key.strip():
             raise SatposeError(f"--set {item!r}: expected KEY=VALUE")
         try:
-            out[key.strip()] = yaml.safe_load(raw)
+            value = yaml.safe_load(raw)
         except yaml.YAMLError:
             raise SatposeError(f"--set {item!r}: value is not valid YAML") from None
+        if isinstance(value, str):  # YAML 1.1 reads "1e-3" as a string
+            with contextlib.suppress(ValueError):
+                value = float(value)
+        out[key.strip()] = value
     return out
 
 

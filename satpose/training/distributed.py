@@ -72,6 +72,33 @@ def broadcast_flag(flag: bool, info: DistInfo) -> bool:
     return bool(t.item() > 0.5)
 
 
+def sync_buffers(module: torch.nn.Module, info: DistInfo) -> None:
+    """Copy rank 0's buffers (BatchNorm running statistics) to every rank. DDP syncs
+    parameters through gradients but each rank updates its own running statistics
+    in its last forward pass."""
+    if not info.enabled:
+        return
+    for b in module.buffers():
+        dist.broadcast(b.data, src=0)
+
+
+def has_unused_parameters(module: torch.nn.Module, input_size: tuple[int, int]) -> bool:
+    """Whether some trainable parameter gets no gradient from ``module``'s output
+    (e.g. backbone stages after the last feature level used). DDP must then be told
+    (``find_unused_parameters=True``). One eval-mode pass on zeros; no RNG is used
+    and no state changes."""
+    was_training = module.training
+    module.eval()
+    dev = next(module.parameters()).device
+    x = torch.zeros(1, 1, *input_size, device=dev)
+    out = module(x)
+    total = sum(v.float().sum() for v in out.values()) if isinstance(out, dict) else out.sum()
+    params = [p for p in module.parameters() if p.requires_grad]
+    grads = torch.autograd.grad(total, params, allow_unused=True)
+    module.train(was_training)
+    return any(g is None for g in grads)
+
+
 def shutdown(info: DistInfo) -> None:
     if info.enabled and dist.is_initialized():
         dist.destroy_process_group()

@@ -2,7 +2,7 @@
 
 Each batch carries, per image, the downscaled whole image with its true box (for
 the detector) and a crop about the jittered true box with its pose targets (for
-the pose network); the loss is ``pose_loss + optim.detector_weight *
+the pose network); the loss is ``pose_loss + loss.detector_weight *
 detector_loss``. One loop rather than two phases: the pose network never sees
 the detector's output while training (jittered true boxes stand in for it), so
 the two learn independently and one pass over the data trains both.
@@ -13,8 +13,9 @@ and restored with everything else, so a run killed and resumed from
 ``checkpoints/last.ckpt`` ends with the same weights as one never interrupted.
 
 A batch whose loss (or gradient norm) is NaN/Inf is skipped on every rank and
-counted; more than ``optim.max_nonfinite`` of them end the run with
-:class:`TrainingDiverged`. Weights are checked to be finite before every write.
+counted (its BatchNorm statistics updates are undone too); more than
+``optim.max_nonfinite`` of them end the run with :class:`TrainingDiverged`. Weights
+are checked to be finite before every write.
 """
 
 from __future__ import annotations
@@ -42,7 +43,9 @@ from satpose.training.distributed import (
     all_reduce_sum,
     barrier,
     broadcast_flag,
+    has_unused_parameters,
     init_distributed,
+    sync_buffers,
 )
 
 CKPT_NAME = "checkpoints/last.ckpt"
@@ -80,7 +83,7 @@ class TrainResult:
     nonfinite_skipped: int = 0
     finished: bool = True
     stopped_by: str = ""  # "", "minutes" or "max_steps"
-    extra: dict[str, Any] = field(default_factory=dict)
+    models: dict[str, torch.nn.Module] = field(default_factory=dict, repr=False)  # final
 
 
 def resolve_device(name: str) -> torch.device:
@@ -302,11 +305,12 @@ def _loss(pose_net, detector, batch, cfg, device, amp_dtype):
     with torch.autocast(dev_type, dtype=amp_dtype, enabled=amp_dtype is not None):
         pred = pose_net(batch["crop_image"].to(device, non_blocking=True))
         nbox = detector(batch["det_image"].to(device, non_blocking=True))
-    lp = pose_loss(pred, batch["t"].to(device), batch["q"].to(device))
+    lc = cfg.loss
+    target = {"t": batch["t"].to(device), "q": batch["q"].to(device)}
+    weights = {"t": lc.t_weight, "q": lc.q_weight}
+    lp = pose_loss(pred, target, weights, rotation_kind=lc.rotation, beta=lc.beta)["total"]
     ld = detector_loss(nbox.float(), batch["det_box"].to(device))
-    lp = lp[0] if isinstance(lp, tuple) else lp
-    ld = ld[0] if isinstance(ld, tuple) else ld
-    return lp + cfg.optim.detector_weight * ld, lp.detach(), ld.detach()
+    return lp + lc.detector_weight * ld, lp.detach(), ld.detach()
 
 
 def train_run(
@@ -372,6 +376,7 @@ def train_run(
     detector = create_detector(cfg.model.detector).to(device)
     pose_net = create_pose_net(cfg.model.pose).to(device)
     params = list(pose_net.parameters()) + list(detector.parameters())
+    buffers = [*pose_net.buffers(), *detector.buffers()]
     optimizer = make_optimizer(params, cfg)
     o = cfg.optim
     sched = torch.optim.lr_scheduler.LambdaLR(
@@ -409,8 +414,16 @@ def train_run(
         from torch.nn.parallel import DistributedDataParallel as DDP
 
         ids = [device.index] if device.type == "cuda" else None
-        pose_net = DDP(pose_net, device_ids=ids)
-        detector = DDP(detector, device_ids=ids)
+        pose_net = DDP(
+            pose_net,
+            device_ids=ids,
+            find_unused_parameters=has_unused_parameters(pose_m, cfg.model.pose.input_size),
+        )
+        detector = DDP(
+            detector,
+            device_ids=ids,
+            find_unused_parameters=has_unused_parameters(det_m, cfg.model.detector.input_size),
+        )
 
     writer = None
     if info.is_main:
@@ -481,6 +494,8 @@ def train_run(
 
     def run_validation(ep: int, sums: torch.Tensor, n_seen: float) -> dict[str, Any]:
         nonlocal best_score, best_epoch
+        sync_buffers(pose_m, info)  # BatchNorm statistics: rank 0's everywhere
+        sync_buffers(det_m, info)
         summ, _ = validate(det_m, pose_m, val_labels, val_split, camera, cfg, device)
         score = summ["speed_score"]
         if score is not None and math.isfinite(score) and score < best_score:
@@ -530,6 +545,9 @@ def train_run(
                 pin_memory=device.type == "cuda",
                 drop_last=True,
                 persistent_workers=False,
+                # its own generator: the loader draws a base seed per iterator, which
+                # would otherwise shift the global RNG (dropout) on every resume
+                generator=torch.Generator().manual_seed(cfg.seed * 1000 + epoch),
             )
             sums = torch.zeros(3, dtype=torch.float64)
             n_seen = 0.0
@@ -543,6 +561,8 @@ def train_run(
                 dynamic_ncols=True,
             )
             for batch in bar:
+                # the forward pass updates BatchNorm statistics; a skipped batch must not
+                saved_buffers = [b.detach().clone() for b in buffers]
                 loss, lp, ld = _loss(pose_net, detector, batch, cfg, device, amp_dtype)
                 if loss_hook is not None:
                     loss = loss_hook(step, loss)
@@ -562,6 +582,9 @@ def train_run(
                         n_seen += 1
                     optimizer.zero_grad(set_to_none=True)
                 if bad.item() != 0:
+                    with torch.no_grad():
+                        for b, v in zip(buffers, saved_buffers, strict=True):
+                            b.copy_(v)
                     skipped += 1
                     optimizer.zero_grad(set_to_none=True)
                     if writer is not None:
@@ -608,6 +631,8 @@ def train_run(
     finally:
         if writer is not None:
             writer.close()
+    sync_buffers(pose_m, info)
+    sync_buffers(det_m, info)
     barrier(info)
     return TrainResult(
         best_score=best_score,
@@ -618,6 +643,7 @@ def train_run(
         nonfinite_skipped=skipped,
         finished=epoch >= o.epochs,
         stopped_by=stopped_by,
+        models={"pose": pose_m, "detector": det_m},
     )
 
 

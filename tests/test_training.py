@@ -1,0 +1,337 @@
+"""Training: config validation, a tiny end-to-end run, exact resume, NaN skipping,
+checkpoint safety and two-process DDP on gloo. Tiny networks, 2-4 steps each."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import pickle
+import socket
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+pytest.importorskip("timm")
+
+from satpose.data.example import write_example_dataset  # noqa: E402
+from satpose.errors import SatposeError  # noqa: E402
+from satpose.training import checkpoint as ckpt  # noqa: E402
+from satpose.training.config import (  # noqa: E402
+    TrainConfig,
+    apply_overrides,
+    load_config,
+    load_preset,
+    parse_set,
+    resolve_config,
+)
+
+TINY = {
+    "model.pose.backbone": "tinynet_e",
+    "model.pose.input_size": [48, 48],
+    "model.pose.d_model": 16,
+    "model.pose.nhead": 2,
+    "model.pose.num_encoder_layers": 1,
+    "model.pose.num_decoder_layers": 1,
+    "model.pose.dim_feedforward": 32,
+    "model.pose.head_hidden": 32,
+    "model.pose.num_queries": 2,
+    "model.detector.backbone": "tinynet_e",
+    "model.detector.input_size": [48, 80],
+    "model.detector.channels": 16,
+    "data.batch_size": 2,
+    "data.workers": 0,
+    "data.augment.photometric_p": 0.0,
+    "optim.epochs": 2,
+    "runtime.device": "cpu",
+    "runtime.minutes": None,
+}
+
+
+def tiny_config(**extra) -> TrainConfig:
+    return apply_overrides(load_preset("quick"), {**TINY, **extra})
+
+
+@pytest.fixture(scope="module")
+def tiny_data(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("ds")
+    return write_example_dataset(root, layout="speedplus", n_train=4, n_test=2, size=(128, 80))
+
+
+# --------------------------------------------------------------------------- config
+
+
+def test_presets_validate_and_differ():
+    quick, paper = load_preset("quick"), load_preset("paper")
+    assert paper.data.max_train_images == 12000
+    assert paper.runtime.amp and paper.runtime.device == "cuda"
+    assert paper.model.pose.input_size[0] > quick.model.pose.input_size[0]
+    assert quick.data.augment.blur_sigma == 1.0 and quick.data.augment.noise_var == 0.0022
+
+
+def test_unknown_key_is_named(tmp_path):
+    f = tmp_path / "c.yaml"
+    f.write_text("optim:\n  lrr: 0.1\n")
+    with pytest.raises(SatposeError, match=r"optim\.lrr: unknown key"):
+        resolve_config("quick", f)
+
+
+def test_bad_value_is_named(tmp_path):
+    f = tmp_path / "c.yaml"
+    f.write_text("data:\n  batch_size: 0\n")
+    with pytest.raises(SatposeError, match=r"c\.yaml.*data\.batch_size"):
+        resolve_config("quick", f)
+    f.write_text("- a list\n")
+    with pytest.raises(SatposeError, match="mapping"):
+        resolve_config("quick", f)
+    f.write_text("data: [unclosed\n")
+    with pytest.raises(SatposeError, match="not valid YAML"):
+        resolve_config("quick", f)
+    with pytest.raises(SatposeError, match="unknown preset"):
+        resolve_config("fast")
+
+
+def test_file_deep_merges_over_preset(tmp_path):
+    f = tmp_path / "c.yaml"
+    f.write_text("model:\n  pose:\n    dropout: 0.3\n")
+    cfg = resolve_config("quick", f)
+    quick = load_preset("quick")
+    assert cfg.model.pose.dropout == 0.3
+    assert cfg.model.pose.d_model == quick.model.pose.d_model  # sibling kept
+    assert cfg.optim == quick.optim
+
+
+def test_apply_overrides_and_parse_set():
+    cfg = apply_overrides(
+        load_preset("quick"), {"optim.lr": 1e-3, "model.pose.dropout": 0.1, "seed": 5}
+    )
+    assert (cfg.optim.lr, cfg.model.pose.dropout, cfg.seed) == (1e-3, 0.1, 5)
+    with pytest.raises(SatposeError, match="unknown key"):
+        apply_overrides(cfg, {"optim.nope": 1})
+    with pytest.raises(SatposeError, match="not a config section"):
+        apply_overrides(cfg, {"seed.x": 1})
+    with pytest.raises(SatposeError, match="nhead"):  # the model's own validator
+        apply_overrides(cfg, {"model.pose.nhead": 3})
+    assert parse_set(["optim.lr=1e-3", "data.augment.enabled=false"]) == {
+        "optim.lr": 1e-3,
+        "data.augment.enabled": False,
+    }
+    with pytest.raises(SatposeError, match="KEY=VALUE"):
+        parse_set(["optim.lr"])
+
+
+# --------------------------------------------------------------------------- checkpoints
+
+
+def test_weights_round_trip_and_errors(tmp_path):
+    net = torch.nn.Linear(3, 2)
+    p = tmp_path / "pose.safetensors"
+    ckpt.save_weights(p, net.state_dict(), kind="pose", config={"a": 1})
+    state, conf = ckpt.load_weights(p, kind="pose")
+    assert conf == {"a": 1} and torch.equal(state["weight"], net.weight)
+    with pytest.raises(SatposeError, match="expected 'detector'"):
+        ckpt.load_weights(p, kind="detector")
+    p.write_bytes(p.read_bytes()[:40])
+    with pytest.raises(SatposeError, match="safetensors"):
+        ckpt.load_weights(p, kind="pose")
+    from safetensors.torch import save_file
+
+    save_file({"x": torch.zeros(2)}, str(tmp_path / "foreign.safetensors"))
+    with pytest.raises(SatposeError, match="not a satpose weights file"):
+        ckpt.load_weights(tmp_path / "foreign.safetensors", kind="pose")
+    with pytest.raises(SatposeError, match="do not fit"):
+        ckpt.load_state_dict_checked(torch.nn.Linear(4, 2), state, p)
+
+
+class _Evil:
+    def __reduce__(self):
+        return (os.system, ("echo pwned",))
+
+
+def test_state_is_loaded_without_code(tmp_path):
+    good = tmp_path / "last.ckpt"
+    ckpt.save_state(good, {"w": torch.ones(2), "rng": ckpt.rng_state()})
+    st = ckpt.load_state(good)
+    assert torch.equal(st["w"], torch.ones(2))
+    ckpt.set_rng_state(st["rng"])  # the saved RNG states read back and apply
+    bad = tmp_path / "evil.ckpt"
+    with bad.open("wb") as f:
+        pickle.dump({"format": ckpt.STATE_FORMAT, "x": _Evil()}, f)
+    with pytest.raises(SatposeError, match="not a readable satpose checkpoint"):
+        ckpt.load_state(bad)
+    trunc = tmp_path / "trunc.ckpt"
+    trunc.write_bytes(good.read_bytes()[:100])
+    with pytest.raises(SatposeError, match="trunc.ckpt"):
+        ckpt.load_state(trunc)
+    other = tmp_path / "other.ckpt"
+    torch.save({"model": torch.ones(1)}, other)
+    with pytest.raises(SatposeError, match="not a satpose training checkpoint"):
+        ckpt.load_state(other)
+
+
+# --------------------------------------------------------------------------- training
+
+
+def _final_weights(run: Path) -> dict:
+    st = ckpt.load_state(run / "checkpoints" / "last.ckpt")
+    return {**{f"p.{k}": v for k, v in st["pose"].items()}, **st["detector"]}
+
+
+def test_end_to_end_run_folder(tiny_data, tmp_path):
+    from satpose.training.api import train
+
+    run = tmp_path / "run"
+    res = train(tiny_data, run, tiny_config(), progress=False)
+    for name in (
+        "config.yaml",
+        "dataset.json",
+        "checkpoints/last.ckpt",
+        "pose.safetensors",
+        "detector.safetensors",
+        "history.csv",
+        "train_histogram.json",
+    ):
+        assert (run / name).is_file(), name
+    assert any((run / "tb").iterdir())
+    assert res.finished and res.steps == 4 and len(res.history) == 2
+    assert np.isfinite(res.best_score) and res.best_epoch in (0, 1)
+    rows = list(csv.DictReader((run / "history.csv").open()))
+    assert [int(r["epoch"]) for r in rows] == [0, 1]
+    assert float(rows[res.best_epoch]["val_speed_score"]) == pytest.approx(res.best_score)
+    assert load_config(run / "config.yaml") == tiny_config()
+    rec = json.loads((run / "dataset.json").read_text())
+    assert rec["layout"] == "speedplus" and rec["camera"]["width"] == 128
+    # a finished run is not trained over unless asked
+    with pytest.raises(SatposeError, match="finished"):
+        train(tiny_data, run, tiny_config(), progress=False)
+    with pytest.raises(SatposeError, match="different config"):
+        train(tiny_data, run, tiny_config(seed=3), progress=False)
+
+
+def test_exact_resume(tiny_data, tmp_path):
+    from satpose.training.loop import train_run
+
+    cfg = tiny_config(**{"optim.epochs": 2, "model.pose.dropout": 0.2})
+    straight = train_run(tiny_data, tmp_path / "a", cfg, progress=False)
+    part = train_run(
+        tiny_data, tmp_path / "b", apply_overrides(cfg, {"runtime.max_steps": 1}), progress=False
+    )
+    assert not part.finished and part.stopped_by == "max_steps" and part.steps == 1
+    rest = train_run(tiny_data, tmp_path / "b", cfg, progress=False)
+    assert rest.finished and rest.steps == straight.steps == 4
+    a, b = _final_weights(tmp_path / "a"), _final_weights(tmp_path / "b")
+    assert a.keys() == b.keys()
+    assert all(torch.equal(a[k], b[k]) for k in a), "resumed weights differ"
+    assert rest.best_score == straight.best_score
+
+
+def test_nonfinite_batch_is_skipped(tiny_data, tmp_path):
+    from satpose.training.loop import TrainingDiverged, train_run
+
+    cfg = tiny_config(**{"optim.epochs": 1})
+
+    def nan_at_1(step, loss):
+        return loss * float("nan") if step == 1 else loss
+
+    res = train_run(tiny_data, tmp_path / "r", cfg, progress=False, loss_hook=nan_at_1)
+    assert res.nonfinite_skipped == 1 and res.steps == 2
+    st = ckpt.load_state(tmp_path / "r" / "checkpoints" / "last.ckpt")
+    assert st["nonfinite_skipped"] == 1
+    for v in [*st["pose"].values(), *st["detector"].values()]:
+        if v.is_floating_point():
+            assert torch.isfinite(v).all()
+    # the NaN batch (the last) changed nothing: same weights as stopping before it
+    train_run(
+        tiny_data, tmp_path / "s", apply_overrides(cfg, {"runtime.max_steps": 1}), progress=False
+    )
+    a, b = _final_weights(tmp_path / "r"), _final_weights(tmp_path / "s")
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    always_nan = tiny_config(**{"optim.epochs": 1, "optim.max_nonfinite": 0})
+    with pytest.raises(TrainingDiverged, match="non-finite"):
+        train_run(
+            tiny_data,
+            tmp_path / "d",
+            always_nan,
+            progress=False,
+            loss_hook=lambda s, loss: loss * float("inf"),
+        )
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_ddp_two_processes_gloo(tiny_data, tmp_path):
+    """torchrun-style environment, 2 CPU processes: both ranks end with the same
+    weights and only rank 0 writes the run folder."""
+    cfg = tiny_config(**{"optim.epochs": 1, "data.batch_size": 1})
+    cfg_file = tmp_path / "cfg.yaml"
+    cfg_file.write_text(cfg.to_yaml())
+    script = tmp_path / "worker.py"
+    script.write_text(
+        textwrap.dedent(
+            """
+            import sys, torch
+            from pathlib import Path
+            torch.set_num_threads(1)
+            import torch.distributed as dist
+            from satpose.training.config import load_config
+            from satpose.training import loop
+            data, out, cfg_file, dump = map(Path, sys.argv[1:5])
+            res = loop.train_run(data, out, load_config(cfg_file), progress=False)
+            rank = dist.get_rank()
+            st = {
+                f"{name}.{k}": v.detach().clone()
+                for name, m in res.models.items()
+                for k, v in m.state_dict().items()
+            }
+            torch.save(st, dump.with_suffix(f".{rank}.pt"))
+            print("steps", res.steps)
+            """
+        )
+    )
+    port = _free_port()
+    procs = []
+    for rank in range(2):
+        env = {
+            **os.environ,
+            "MASTER_ADDR": "127.0.0.1",
+            "MASTER_PORT": str(port),
+            "RANK": str(rank),
+            "LOCAL_RANK": str(rank),
+            "WORLD_SIZE": "2",
+            "OMP_NUM_THREADS": "1",
+        }
+        procs.append(
+            subprocess.Popen(
+                [
+                    sys.executable,
+                    str(script),
+                    str(tiny_data),
+                    str(tmp_path / "run"),
+                    str(cfg_file),
+                    str(tmp_path / "w"),
+                ],
+                env=env,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.STDOUT,
+                text=True,
+            )
+        )
+    outs = [p.communicate(timeout=240)[0] for p in procs]
+    for p, o in zip(procs, outs, strict=True):
+        assert p.returncode == 0, o[-3000:]
+    w0 = torch.load(tmp_path / "w.0.pt", weights_only=True)
+    w1 = torch.load(tmp_path / "w.1.pt", weights_only=True)
+    assert w0.keys() == w1.keys() and len(w0) > 10
+    assert all(torch.equal(w0[k], w1[k]) for k in w0)
+    # 4 images, batch 1 per rank, 2 ranks: 2 steps each
+    assert "steps 2" in outs[0] and "steps 2" in outs[1]
+    assert (tmp_path / "run" / "pose.safetensors").is_file()
