@@ -155,3 +155,15 @@ def test_rotation_box_from_mask_and_errors() -> None:
     assert np.all(np.abs(out.bbox - hull_box) < 2.0)
     with pytest.raises(ValueError, match="camera"):
         rotate_in_plane(np.zeros((10, 10)), q, r, camera, 0.1)
+
+
+def test_numpy_photometric_is_seeded_by_rng() -> None:
+    from satpose.data.augment import photometric
+
+    img = _batch()[0, 0].numpy()
+    cfg = PhotometricConfig(**{f"p_{o}": 1.0 for o in OPS})
+    a = photometric(img, np.random.default_rng(3), cfg)
+    b = photometric(img, np.random.default_rng(3), cfg)
+    c = photometric(img, np.random.default_rng(4), cfg)
+    assert a.shape == img.shape and a.dtype == np.float32
+    assert np.array_equal(a, b) and not np.array_equal(a, c)

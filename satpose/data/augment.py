@@ -210,3 +210,15 @@ def random_in_plane_rotation(
     """:func:`rotate_in_plane` by an angle uniform in ``[-max_deg, max_deg]``."""
     theta = np.deg2rad(rng.uniform(-max_deg, max_deg))
     return rotate_in_plane(image, q, r, camera, float(theta), mask=mask)
+
+
+def photometric(
+    img: np.ndarray, rng: np.random.Generator, cfg: PhotometricConfig | None = None
+) -> np.ndarray:
+    """:func:`photometric_augment` on one float image ``(H, W)`` in [0, 1] (numpy in
+    and out), seeded from ``rng``: the per-item form a data loader worker uses."""
+    import torch
+
+    g = torch.Generator().manual_seed(int(rng.integers(0, 2**63 - 1)))
+    x = torch.from_numpy(np.ascontiguousarray(img, dtype=np.float32))[None, None]
+    return photometric_augment(x, cfg, g)[0, 0].numpy()
