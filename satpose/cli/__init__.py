@@ -31,6 +31,9 @@ def _register() -> None:
     from satpose.cli import validate
 
     app.command("validate")(validate.command)
+    from satpose.cli import render
+
+    app.command("render")(render.command)
     from satpose.cli import evaluate, predict, train
 
     app.command("train")(train.command)

@@ -1,0 +1,32 @@
+"""Synthetic SPEED / SPEED+ style data: a Tango-like model, an offscreen OpenGL
+renderer, SPEED-like scenes and the dataset writer behind ``satpose render``.
+
+moderngl is imported only when something renders, so importing this package is
+cheap.
+"""
+
+from satpose.render.generate import render_dataset
+from satpose.render.scene import LIGHTBOX, SYNTHETIC, Look, SceneParams, sample_pose, sample_scene
+
+
+def __getattr__(name: str):
+    # Renderer pulls in moderngl; load it on first use.
+    if name in ("Renderer", "RenderLayers", "keypoint_visibility"):
+        from satpose.render import renderer
+
+        return getattr(renderer, name)
+    raise AttributeError(name)
+
+
+__all__ = [
+    "LIGHTBOX",
+    "SYNTHETIC",
+    "Look",
+    "RenderLayers",
+    "Renderer",
+    "SceneParams",
+    "keypoint_visibility",
+    "render_dataset",
+    "sample_pose",
+    "sample_scene",
+]

@@ -1,0 +1,397 @@
+"""The dataset writer behind ``satpose render``: SPEED / SPEED+ layouts, workers,
+shards, resume and merge.
+
+Image ``i`` of split ``s`` is decided by ``image_rng(seed, s, i)`` alone, so the
+output does not depend on the number of workers, on sharding or on resuming.
+Per image, the JPEG, the PNG mask and a one-label JSON "part" are each written
+atomically (temporary file + ``os.replace``), the part last; an image is done
+when its part exists. When every part of a split exists, the split's label file
+is written from the parts (again atomically). Parts live in ``OUT/.render/``,
+with a manifest of the parameters, so a rerun with the same parameters resumes
+and a rerun with other parameters is refused.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path, PurePosixPath
+from typing import Literal
+
+import numpy as np
+
+from satpose.data.labels import (
+    Label,
+    atomic_write_text,
+    label_from_dict,
+    label_to_dict,
+    read_labels,
+    write_labels,
+)
+from satpose.data.layout import CAMERA_FILE, split_paths
+from satpose.errors import SatposeError
+from satpose.geometry import Camera, project_points
+from satpose.render.scene import LIGHTBOX, SYNTHETIC, Look, image_rng, sample_pose, sample_scene
+from satpose.tango import KEYPOINTS
+
+STATE_DIR = ".render"
+MANIFEST = "manifest.json"
+FORMAT_VERSION = 1
+JPEG_QUALITY = 95
+
+
+@dataclass(frozen=True)
+class Job:
+    """One image to render."""
+
+    split: str
+    index: int  # position in its split
+    filename: str
+    look: str
+    q: tuple[float, ...] | None = None  # given pose (--poses), else drawn from the seed
+    r: tuple[float, ...] | None = None
+
+
+@dataclass(frozen=True)
+class Plan:
+    """What a dataset holds: its layout, camera, seed and every split's jobs."""
+
+    root: Path
+    layout: Literal["speed", "speedplus"]
+    camera: Camera
+    seed: int
+    splits: dict[str, list[Job]]
+
+    def jobs(self) -> list[Job]:
+        return [j for js in self.splits.values() for j in js]
+
+
+# -- planning ---------------------------------------------------------------------------
+def _names(n: int, start: int = 0) -> list[str]:
+    return [f"img{start + i + 1:06d}.jpg" for i in range(n)]
+
+
+def _read_poses(path: Path) -> list[Label]:
+    labels = read_labels(Path(path))
+    if not labels:
+        raise SatposeError(f"{path}: holds no labels")
+    for lb in labels:
+        if not lb.has_pose:
+            raise SatposeError(f"{path}: {lb.filename}: no pose to render")
+        if PurePosixPath(lb.filename).name != lb.filename:
+            raise SatposeError(f"{path}: {lb.filename}: filename must not contain a folder")
+    return labels
+
+
+def make_plan(
+    root: Path,
+    *,
+    n_train: int,
+    n_test: int,
+    n_val: int | None,
+    layout: str,
+    size: tuple[int, int],
+    seed: int,
+    poses: Path | None,
+) -> Plan:
+    """The jobs of a dataset. With ``poses``, the training split renders exactly
+    those poses under their own filenames (``n_train`` is ignored)."""
+    if layout not in ("speed", "speedplus"):
+        raise SatposeError(f"unknown layout {layout!r} (expected 'speed' or 'speedplus')")
+    w, h = size
+    if w < 16 or h < 16:
+        raise SatposeError(f"image size {w}x{h} is too small (at least 16x16)")
+    if min(n_train, n_test) < 0 or (n_val is not None and n_val < 0):
+        raise SatposeError("image counts must not be negative")
+    base = Camera.speed() if layout == "speed" else Camera.speedplus()
+    camera = base.scaled(w, h)
+
+    given = _read_poses(poses) if poses is not None else None
+    n_train = len(given) if given is not None else n_train
+    train_names = [lb.filename for lb in given] if given is not None else _names(n_train)
+    if len(set(train_names)) != len(train_names):
+        raise SatposeError(f"{poses}: duplicate filenames")
+
+    def jobs(split: str, names: list[str], look: Look, with_given: bool = False) -> list[Job]:
+        out = []
+        for i, name in enumerate(names):
+            q = r = None
+            if with_given and given is not None:
+                q = tuple(float(v) for v in given[i].q)
+                r = tuple(float(v) for v in given[i].r)
+            out.append(Job(split, i, name, look.name, q, r))
+        return out
+
+    if layout == "speed":
+        splits = {
+            "train": jobs("train", train_names, SYNTHETIC, True),
+            "test": jobs("test", _names(n_test), SYNTHETIC),
+        }
+    else:
+        n_val = max(1, n_train // 10) if n_val is None else n_val
+        # train and validation share synthetic/images: validation numbers follow train's.
+        val_names = [n for n in _names(n_val + n_train) if n not in set(train_names)][:n_val]
+        splits = {
+            "synthetic/train": jobs("synthetic/train", train_names, SYNTHETIC, True),
+            "synthetic/validation": jobs("synthetic/validation", val_names, SYNTHETIC),
+            "lightbox/test": jobs("lightbox/test", _names(n_test), LIGHTBOX),
+        }
+    return Plan(Path(root), layout, camera, int(seed), splits)  # type: ignore[arg-type]
+
+
+def _manifest(plan: Plan, poses: Path | None) -> dict:
+    digest = hashlib.sha256(Path(poses).read_bytes()).hexdigest() if poses is not None else None
+    return {
+        "format": FORMAT_VERSION,
+        "layout": plan.layout,
+        "size": [plan.camera.width, plan.camera.height],
+        "seed": plan.seed,
+        "splits": {s: len(js) for s, js in plan.splits.items()},
+        "poses_sha256": digest,
+    }
+
+
+def shard_jobs(jobs: list[Job], shard: tuple[int, int] | None) -> list[Job]:
+    """Shard ``k`` of ``n`` (1-based ``k``): every n-th job starting at ``k - 1``,
+    so the shards are disjoint, cover everything, and are balanced across splits."""
+    if shard is None:
+        return jobs
+    k, n = shard
+    if n < 1 or not 1 <= k <= n:
+        raise SatposeError(f"shard {k}/{n}: needs 1 <= K <= N")
+    return jobs[k - 1 :: n]
+
+
+# -- one image --------------------------------------------------------------------------
+def _atomic_write_bytes(path: Path, data: bytes) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _part_path(root: Path, job: Job) -> Path:
+    return root / STATE_DIR / "parts" / job.split / (PurePosixPath(job.filename).stem + ".json")
+
+
+def mask_bbox(mask: np.ndarray) -> list[float] | None:
+    """Box ``[x_min, y_min, x_max, y_max]`` enclosing the mask's pixels: their outer
+    edges, i.e. pixel centres +- 0.5 (None for an empty mask)."""
+    rows = np.flatnonzero(mask.any(axis=1))
+    cols = np.flatnonzero(mask.any(axis=0))
+    if rows.size == 0:
+        return None
+    return [cols[0] - 0.5, rows[0] - 0.5, cols[-1] + 0.5, rows[-1] + 0.5]
+
+
+def _render_job(renderer, plan: Plan, job: Job) -> Label:
+    """Render one job and write its image, mask and part; return its label."""
+    import cv2
+
+    from satpose.render.renderer import keypoint_visibility
+    from satpose.render.scene import LOOKS
+
+    camera = plan.camera
+    rng = image_rng(plan.seed, job.split, job.index)
+    q, r = sample_pose(rng, camera)
+    if job.q is not None:
+        q, r = np.asarray(job.q), np.asarray(job.r)
+    scene = sample_scene(rng, camera, LOOKS[job.look])
+    layers = renderer.layers(q, r, scene)
+    from satpose.render.camera_effects import apply_camera_effects
+
+    image = apply_camera_effects(layers, scene, camera)
+    paths = split_paths(plan.root, plan.layout, job.split)
+    stem = PurePosixPath(job.filename).stem
+    mask_file = paths.mask_dir / f"{stem}.png"
+    ok, jpg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+    ok2, png = cv2.imencode(".png", layers.mask)
+    if not (ok and ok2):
+        raise SatposeError(f"{paths.image_dir / job.filename}: could not encode the image")
+    _atomic_write_bytes(paths.image_dir / job.filename, jpg.tobytes())
+    _atomic_write_bytes(mask_file, png.tobytes())
+
+    uv = project_points(KEYPOINTS, q, r, camera)
+    visible = keypoint_visibility(layers, q, r, camera)
+    label = Label(
+        job.filename,
+        np.asarray(q, dtype=np.float64),
+        np.asarray(r, dtype=np.float64),
+        {
+            "bbox": mask_bbox(layers.mask),
+            "keypoints": uv.tolist(),
+            "keypoints_visible": [bool(v) for v in visible],
+            "mask": mask_file.relative_to(plan.root).as_posix(),
+            "background": scene.background,
+            "distance": float(np.linalg.norm(r)),
+        },
+    )
+    atomic_write_text(_part_path(plan.root, job), json.dumps(label_to_dict(label, plan.layout)))
+    return label
+
+
+# Per-process renderer of a worker pool (one OpenGL context per process).
+_WORKER: dict = {}
+
+
+def _worker_init(plan: Plan) -> None:
+    from satpose.render.renderer import Renderer
+
+    _WORKER["plan"] = plan
+    _WORKER["renderer"] = Renderer(plan.camera)
+
+
+def _worker_run(job: Job) -> str:
+    _render_job(_WORKER["renderer"], _WORKER["plan"], job)
+    return job.filename
+
+
+def _done(plan: Plan, job: Job) -> bool:
+    paths = split_paths(plan.root, plan.layout, job.split)
+    stem = PurePosixPath(job.filename).stem
+    return (
+        _part_path(plan.root, job).is_file()
+        and (paths.image_dir / job.filename).is_file()
+        and (paths.mask_dir / f"{stem}.png").is_file()
+    )
+
+
+# -- merging ----------------------------------------------------------------------------
+def merge(plan: Plan, *, strict: bool = False) -> list[str]:
+    """Write the label file of every split whose parts are all there; return the
+    splits still incomplete (``strict``: raise instead, naming what is missing)."""
+    incomplete = []
+    for split, jobs in plan.splits.items():
+        missing = [j for j in jobs if not _part_path(plan.root, j).is_file()]
+        if missing:
+            incomplete.append(split)
+            if strict:
+                raise SatposeError(
+                    f"{plan.root}: split {split} lacks {len(missing)} of {len(jobs)} images "
+                    f"(first: {missing[0].filename}); render the missing shards first"
+                )
+            continue
+        labels = [
+            label_from_dict(json.loads(_part_path(plan.root, j).read_text()), source=j.filename)
+            for j in jobs
+        ]
+        write_labels(
+            split_paths(plan.root, plan.layout, split).label_file, labels, layout=plan.layout
+        )
+    return incomplete
+
+
+# -- the entry point --------------------------------------------------------------------
+def _prepare(root: Path, manifest: dict, overwrite: bool) -> None:
+    """Refuse a non-empty folder that is not this same render (unless ``overwrite``)."""
+    state = root / STATE_DIR / MANIFEST
+    if root.exists() and not root.is_dir():
+        raise SatposeError(f"{root}: exists and is not a directory")
+    if root.is_dir() and any(root.iterdir()):
+        if state.is_file():
+            try:
+                old = json.loads(state.read_text())
+            except ValueError:
+                old = None
+            if old != manifest and not overwrite:
+                raise SatposeError(
+                    f"{root}: holds a render with other parameters ({state}); "
+                    "pass --overwrite to render into it anyway"
+                )
+        elif not overwrite:
+            raise SatposeError(
+                f"{root}: directory is not empty; pass --overwrite to render into it"
+            )
+        if overwrite and state.is_file() and json.loads(state.read_text()) != manifest:
+            import shutil
+
+            shutil.rmtree(root / STATE_DIR / "parts", ignore_errors=True)
+    atomic_write_text(state, json.dumps(manifest, indent=1) + "\n")
+
+
+def render_dataset(
+    out: Path,
+    *,
+    n_train: int,
+    n_test: int,
+    n_val: int | None = None,
+    layout: Literal["speed", "speedplus"] = "speed",
+    size: tuple[int, int] = (1920, 1200),
+    seed: int = 0,
+    workers: int = 1,
+    shard: tuple[int, int] | None = None,
+    poses: Path | None = None,
+    overwrite: bool = False,
+    progress: bool = True,
+    merge_only: bool = False,
+) -> Path:
+    """Render a synthetic dataset into ``out`` and return ``out``.
+
+    SPEED layout: ``train.json`` (``n_train``) and ``test.json`` (``n_test``, with
+    poses). SPEED+ layout: ``synthetic/train.json`` (``n_train``),
+    ``synthetic/validation.json`` (``n_val``, default ``max(1, n_train // 10)``) and
+    ``lightbox/test.json`` (``n_test``, the shifted lightbox domain). ``camera.json``
+    is always written, scaled to ``size``. ``shard=(k, n)`` renders the k-th
+    (1-based) of n disjoint parts; the label files appear when the last part is
+    done (or with ``merge_only=True`` once all are). A rerun resumes.
+    """
+    out = Path(out)
+    plan = make_plan(
+        out,
+        n_train=n_train,
+        n_test=n_test,
+        n_val=n_val,
+        layout=layout,
+        size=size,
+        seed=seed,
+        poses=poses,
+    )
+    manifest = _manifest(plan, poses)
+    if merge_only:
+        state = out / STATE_DIR / MANIFEST
+        if not state.is_file():
+            raise SatposeError(f"{out}: no render to merge ({state} is missing)")
+        if json.loads(state.read_text()) != manifest:
+            raise SatposeError(f"{state}: was rendered with other parameters than these")
+        merge(plan, strict=True)
+        return out
+    _prepare(out, manifest, overwrite)
+    atomic_write_text(out / CAMERA_FILE, json.dumps(plan.camera.to_json_dict(), indent=1) + "\n")
+
+    todo = [j for j in shard_jobs(plan.jobs(), shard) if not _done(plan, j)]
+    if todo:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(todo), desc="render", unit="img", disable=not progress)
+        workers = max(1, min(int(workers), len(todo)))
+        if workers == 1:
+            from satpose.render.renderer import Renderer
+
+            renderer = Renderer(plan.camera)
+            try:
+                for job in todo:
+                    _render_job(renderer, plan, job)
+                    bar.update()
+            finally:
+                renderer.release()
+        else:
+            import multiprocessing as mp
+
+            ctx = mp.get_context("spawn")  # each worker makes its own OpenGL context
+            with ctx.Pool(workers, initializer=_worker_init, initargs=(plan,)) as pool:
+                for _ in pool.imap_unordered(_worker_run, todo, chunksize=1):
+                    bar.update()
+        bar.close()
+    merge(plan)
+    return out
+
+
+__all__ = ["Job", "Plan", "make_plan", "mask_bbox", "merge", "render_dataset", "shard_jobs"]
