@@ -1,0 +1,21 @@
+"""`satpose demo [OUT]`: the whole pipeline on built-in synthetic data, from nothing."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+
+def command(
+    out: Path = typer.Argument(Path("satpose-demo"), help="Work folder (reused when rerun)."),
+    tiny: bool = typer.Option(False, "--tiny", hidden=True, help="Smoke-test size (seconds)."),
+) -> None:
+    """Run the whole pipeline on built-in synthetic data, from an empty folder.
+
+    Renders a small dataset, trains the quick preset, evaluates it and writes the
+    report; prints Table II and the report's path. Rerunning reuses what is done.
+    """
+    from satpose.evaluation.demo import run_demo
+
+    run_demo(out, tiny=tiny, echo=typer.echo)

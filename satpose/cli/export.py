@@ -1,0 +1,31 @@
+"""`satpose export RUN --onnx OUT`: the detector and the pose network as ONNX, for
+torch-free inference with onnxruntime (`satpose predict OUT IMAGES...`)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+
+def command(
+    run: Path = typer.Argument(..., help="Trained run folder (from `satpose train`)."),
+    onnx: Path = typer.Option(..., "--onnx", help="Output folder for the ONNX export."),
+    opset: int = typer.Option(18, "--opset", help="ONNX opset version."),
+    check: bool = typer.Option(
+        True, "--check/--no-check", help="Compare ONNX Runtime with PyTorch on random inputs."
+    ),
+) -> None:
+    """Export the detector and the pose network as ONNX for torch-free inference.
+
+    Writes OUT/detector.onnx, OUT/pose.onnx and OUT/satpose_export.json (camera, input
+    sizes, crop and pose-decoding constants). Run it with `satpose predict OUT IMAGES...`
+    on an install with only the `onnx` extra (no torch).
+    """
+    from satpose.evaluation.export import export_run
+
+    res = export_run(run, onnx, opset=opset, check=check)
+    for p in res.files:
+        typer.echo(f"wrote {p}")
+    if res.max_abs_diff is not None:
+        typer.echo(f"ONNX Runtime vs PyTorch, max abs difference: {res.max_abs_diff:.2e}")
