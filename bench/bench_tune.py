@@ -115,8 +115,9 @@ def main() -> None:
     for fn in args.functions.split(","):
         evals = args.evals or BUDGETS[fn]
         runs = []
-        for method in args.methods.split(","):
-            for seed in range(args.seeds):
+        # Seed-major, so an interrupted benchmark has the same seeds for every method.
+        for seed in range(args.seeds):
+            for method in args.methods.split(","):
                 tag = f"beta{beta:g}" if method == "gp-ucb" else ""
                 path = args.out / f"{fn}-e{evals}" / f"{method}{tag}-seed{seed}.json"
                 if path.exists():

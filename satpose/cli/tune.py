@@ -43,6 +43,12 @@ def command(
         None, "--sampler", help="Override sampler.name: gp-ucb, gp-ei, tpe or random."
     ),
     progress: bool = typer.Option(True, "--progress/--no-progress", help="Show a progress bar."),
+    report: bool = typer.Option(
+        True,
+        "--report/--no-report",
+        help="At the end, fit the final GP and write results and figures (one worker "
+        "is enough; rerun with --trials 0 to redo it).",
+    ),
 ) -> None:
     """Tune training hyperparameters with few evaluations (paper Sec. IV.D.7-9).
 
@@ -74,8 +80,21 @@ def command(
         raise SatposeError(f"--study {study!r}: a non-empty name without '/' is needed")
     out = out if out is not None else Path("runs") / "tune" / study
     results = run_study(
-        cfg, study, out, storage=storage, trials=trials, data=data, seed=seed, progress=progress
+        cfg,
+        study,
+        out,
+        storage=storage,
+        trials=trials,
+        data=data,
+        seed=seed,
+        progress=progress,
+        report=report,
     )
+    if results is None:
+        typer.echo(
+            f"study {study}: {trials if trials is not None else cfg.study.trials} trials done"
+        )
+        return
     best, stable = results["best_observed"], results["stable_optimum"]
     if best is None:
         typer.echo(f"no finished trials yet ({out})")

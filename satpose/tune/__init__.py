@@ -32,10 +32,11 @@ def run_study(
     seed: int | None = None,
     score_fn: ScoreFn | None = None,
     progress: bool = True,
-) -> dict:
+    report: bool = True,
+) -> dict | None:
     """Run one worker until the study has ``trials`` finished trials (default: the
     config's), then fit the final GP and write ``out``/results.json, trials.csv and the
-    figures. ``storage`` defaults to ``sqlite:///out/study.db``; ``score_fn`` defaults to
+    figures (unless ``report`` is False: then None is returned). ``storage`` defaults to ``sqlite:///out/study.db``; ``score_fn`` defaults to
     the config's objective. Returns the results (best observed, stable optimum)."""
     from satpose.tune.objective import make_score_fn
     from satpose.tune.plots import finalise
@@ -47,4 +48,4 @@ def run_study(
     fn = score_fn if score_fn is not None else make_score_fn(cfg, data)
     study = open_study(cfg, study_name, storage or default_storage_url(out), seed)
     run_worker(study, cfg, fn, out, n, show_progress=progress)
-    return finalise(study, cfg, out)
+    return finalise(study, cfg, out) if report else None

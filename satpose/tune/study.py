@@ -17,6 +17,8 @@ interrupted study resumes where it stopped.
 from __future__ import annotations
 
 import math
+import os
+import socket
 import time
 import warnings
 from collections.abc import Callable
@@ -43,6 +45,7 @@ from satpose.tune.space import suggest
 FAIL_REASON = "fail_reason"  # user attr: why a trial failed
 INTERRUPTED = "interrupted"  # fail reason of a Ctrl-C'd trial: not counted, not retried
 SURPLUS = "surplus"  # user attr of a trial pruned because the budget was already full
+WORKER = "worker"  # user attr: host:pid of the worker that ran the trial
 SCORE = "score"  # user attr: the raw score (the trial value may be its log)
 HEARTBEAT = "satpose:heartbeat"  # system attr: last heartbeat of a journal-stored trial
 
@@ -83,6 +86,20 @@ class HeartbeatJournalStorage(JournalStorage, BaseHeartbeat):
         return self._callback
 
 
+def _with_installed_driver(url: str) -> str:
+    """``postgresql://`` means psycopg (3) to SQLAlchemy 2.1; satpose's ``postgres`` extra
+    installs psycopg2, so use it when psycopg is missing."""
+    import importlib.util
+
+    if (
+        url.startswith(("postgresql://", "postgres://"))
+        and importlib.util.find_spec("psycopg") is None
+    ):
+        if importlib.util.find_spec("psycopg2") is not None:
+            return "postgresql+psycopg2://" + url.split("://", 1)[1]
+    return url
+
+
 def open_storage(url: str, cfg: StudyConfig) -> BaseStorage:
     """The Optuna storage of a URL, with heartbeats and retry of stale trials."""
     with warnings.catch_warnings():
@@ -98,6 +115,7 @@ def open_storage(url: str, cfg: StudyConfig) -> BaseStorage:
             raise SatposeError(
                 f"{url}: not a storage URL (sqlite:///FILE, journal:FILE, postgresql://...)"
             )
+        url = _with_installed_driver(url)
         engine_kwargs: dict[str, Any] = {}
         if url.startswith("sqlite:///"):
             Path(url.removeprefix("sqlite:///")).parent.mkdir(parents=True, exist_ok=True)
@@ -204,6 +222,7 @@ def make_objective(
             if f + r + w >= n_trials:  # another worker took the last trial first
                 trial.set_user_attr(SURPLUS, True)
                 raise optuna.TrialPruned("trial budget already reached")
+        trial.set_user_attr(WORKER, f"{socket.gethostname()}:{os.getpid()}")
         params = suggest(trial, cfg.space)
         # A re-queued trial reuses its original's folder, so training resumes from there.
         run_dir = Path(out) / "trials" / f"{retry_of if retry_of is not None else trial.number:04d}"

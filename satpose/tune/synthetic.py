@@ -42,6 +42,14 @@ def evaluate(name: str, params: dict[str, Any], sleep_s: float = 0.0) -> float:
     return float(problem.evaluate_true(x).item())
 
 
+def quadratic(params: dict[str, Any], sleep_s: float = 0.0, centre: float = 0.3) -> float:
+    """Sum of (value - centre)^2 over all parameters, plus 1 (minimum 1 at the centre);
+    pure Python, for rehearsing storages and workers."""
+    if sleep_s > 0:
+        time.sleep(sleep_s)
+    return 1.0 + sum((float(v) - centre) ** 2 for v in params.values())
+
+
 def branin(params: dict[str, Any], sleep_s: float = 0.0) -> float:
     """Branin on [-5, 10] x [0, 15]; minimum 0.397887 (three optimisers)."""
     return evaluate("branin", params, sleep_s)
