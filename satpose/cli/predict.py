@@ -9,7 +9,13 @@ import typer
 
 
 def command(
-    run: Annotated[Path, typer.Argument(help="Run folder from `satpose train`.")],
+    run: Annotated[
+        Path,
+        typer.Argument(
+            help="Run folder from `satpose train`, or an export folder from `satpose export` "
+            "(then runs on ONNX Runtime, without torch)."
+        ),
+    ],
     images: Annotated[list[Path], typer.Argument(help="Image files and/or folders of images.")],
     out: Annotated[
         Path, typer.Option("--out", "-o", help="Output base name: writes OUT.csv and OUT.json.")
@@ -28,6 +34,19 @@ def command(
     """Predict q (q_vbs2tango) and r (metres) for each image. OUT.csv has the Kelvins
     2019 layout (filename, q1..q4, r1..r3, no header); OUT.json adds boxes and
     timings. The camera is scaled to each image's size."""
+    from satpose.evaluation.onnx_predict import is_export
+
+    if is_export(run):  # an ONNX export: onnxruntime + numpy + OpenCV, no torch import
+        from satpose.evaluation.onnx_predict import predict_files
+        from satpose.geometry import Camera
+
+        cam = Camera.from_name(camera) if camera is not None else None
+        n, written = predict_files(
+            run, images, out, camera=cam, hist_match=hist_match, batch_size=batch_size
+        )
+        typer.echo(f"{n} images: wrote {written[0]} and {written[1]}")
+        return
+
     from tqdm.auto import tqdm
 
     from satpose.evaluation.evaluate import train_matcher

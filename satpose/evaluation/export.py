@@ -1,0 +1,183 @@
+"""``satpose export RUN --onnx OUT``: the run's detector and pose network as two ONNX
+files plus the metadata that :mod:`satpose.evaluation.onnx_predict` needs to run them
+without torch (see that module for the folder layout).
+
+Exporter: torch's ``torch.export``-based ONNX exporter (``dynamo=True``, the default
+since PyTorch 2.9), with a dynamic batch axis and the weights inside each file. The
+TorchScript exporter (``exporter="torchscript"``) is kept as a fallback: it exports
+this model too, about four times faster, but PyTorch has deprecated it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import os
+import shutil
+import tempfile
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from satpose.errors import SatposeError
+from satpose.evaluation.onnx_predict import (
+    EXPORT_FILE,
+    EXPORT_FORMAT,
+    EXPORT_VERSION,
+    POSE_PARAM,
+)
+
+Exporter = Literal["dynamo", "torchscript"]
+
+
+@dataclass(frozen=True)
+class ExportResult:
+    files: list[Path]
+    max_abs_diff: float | None  # ONNX Runtime vs PyTorch on random inputs (network outputs)
+    exporter: str
+
+
+def _export_one(module, example, path: Path, outputs: list[str], opset: int, exporter: str):
+    """Export ``module`` to ``path`` atomically (temp file in the same folder, then
+    os.replace); input ``image``, the batch axis dynamic."""
+    import torch
+
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    try:
+        with warnings.catch_warnings(), contextlib.redirect_stdout(io.StringIO()):
+            warnings.simplefilter("ignore")
+            if exporter == "dynamo":
+                batch = torch.export.Dim("batch", min=1, max=4096)
+                torch.onnx.export(
+                    module,
+                    (example,),
+                    tmp,
+                    input_names=["image"],
+                    output_names=outputs,
+                    opset_version=opset,
+                    dynamo=True,
+                    external_data=False,
+                    dynamic_shapes=({0: batch},),
+                    verbose=False,
+                )
+            else:
+                torch.onnx.export(
+                    module,
+                    (example,),
+                    tmp,
+                    input_names=["image"],
+                    output_names=outputs,
+                    opset_version=opset,
+                    dynamo=False,
+                    dynamic_axes={"image": {0: "batch"}, **{o: {0: "batch"} for o in outputs}},
+                )
+        os.replace(tmp, path)
+    finally:
+        Path(tmp).unlink(missing_ok=True)
+
+
+def _pose_outputs(pose_net):
+    """The pose network with a tuple ``(t, q)`` output instead of a dict (ONNX outputs)."""
+    import torch
+
+    class PoseOutputs(torch.nn.Module):
+        def __init__(self, net) -> None:
+            super().__init__()
+            self.net = net
+
+        def forward(self, x):
+            out = self.net(x)
+            return out["t"], out["q"]
+
+    return PoseOutputs(pose_net).eval()
+
+
+def _max_diff(det, pose, folder: Path, cfg, n: int = 2, seed: int = 0) -> float:
+    """Largest |ONNX Runtime - PyTorch| over both networks' outputs on random inputs."""
+    import torch
+
+    from satpose.evaluation.onnx_predict import ExportInfo, OnnxPredictor
+
+    info = ExportInfo.read(folder)
+    ort_pred = OnnxPredictor(info, threads=1)
+    g = torch.Generator().manual_seed(seed)
+    xd = torch.rand(n, 1, *cfg.model.detector.input_size, generator=g)
+    xp = torch.rand(n, 1, *cfg.model.pose.input_size, generator=g)
+    with torch.no_grad():
+        ref = [det(xd).numpy(), *(v.numpy() for v in pose(xp))]
+    got = ort_pred.detector.run(None, {"image": xd.numpy()})
+    got += ort_pred.pose.run(["t", "q"], {"image": xp.numpy()})
+    return float(max(np.abs(a - b).max() for a, b in zip(got, ref, strict=True)))
+
+
+def export_run(
+    run: str | Path,
+    out: str | Path,
+    *,
+    opset: int = 18,
+    exporter: Exporter = "dynamo",
+    check: bool = True,
+) -> ExportResult:
+    """Export ``run``'s best detector and pose network to ``out`` (created) with the
+    metadata and the training histogram; ``check`` compares ONNX Runtime with PyTorch."""
+    import torch
+
+    from satpose.evaluation.predict import camera_to_dict, load_networks, run_camera
+    from satpose.training.config import load_config
+
+    run, out = Path(run), Path(out)
+    if not run.is_dir():
+        raise SatposeError(f"{run}: run folder not found")
+    if exporter not in ("dynamo", "torchscript"):
+        raise SatposeError(f"{exporter!r}: unknown exporter (dynamo or torchscript)")
+    cfg = load_config(run / "config.yaml")
+    camera = run_camera(run)
+    det, pose = load_networks(run, cfg, "cpu")
+    pose_t = _pose_outputs(pose)
+    out.mkdir(parents=True, exist_ok=True)
+    det_size = tuple(int(v) for v in cfg.model.detector.input_size)
+    pose_size = tuple(int(v) for v in cfg.model.pose.input_size)
+    files = [out / "detector.onnx", out / "pose.onnx"]
+    with torch.no_grad():
+        _export_one(det, torch.rand(2, 1, *det_size), files[0], ["box"], opset, exporter)
+        _export_one(pose_t, torch.rand(2, 1, *pose_size), files[1], ["t", "q"], opset, exporter)
+    hist = run / "train_histogram.json"
+    if hist.is_file():
+        shutil.copyfile(hist, out / ".train_histogram.json.tmp")
+        os.replace(out / ".train_histogram.json.tmp", out / hist.name)
+        files.append(out / hist.name)
+    meta = {
+        "format": EXPORT_FORMAT,
+        "version": EXPORT_VERSION,
+        "run": run.resolve().name,
+        "exporter": exporter,
+        "opset": opset,
+        "torch": torch.__version__,
+        "detector": {
+            "file": files[0].name,
+            "input": "image (B, 1, h, w) float32 in [0, 1]: the whole image, area-resized",
+            "input_size": list(det_size),
+            "output": "box (B, 4): x_min, y_min, x_max, y_max normalised, x_n = (u + 0.5) / W",
+        },
+        "pose": {
+            "file": files[1].name,
+            "input": "image (B, 1, H, W) float32 in [0, 1]: the crop about the detected box",
+            "input_size": list(pose_size),
+            "outputs": {"t": "(B, 3) du, dv, log_s", "q": "(B, 4) allocentric, scalar first"},
+        },
+        "crop_scale": float(cfg.data.crop_scale),
+        "pose_param": POSE_PARAM,
+        "camera": camera_to_dict(camera),
+        "train_histogram": hist.name if hist.is_file() else None,
+    }
+    from satpose.data.labels import atomic_write_text
+
+    atomic_write_text(out / EXPORT_FILE, json.dumps(meta, indent=2) + "\n")
+    files.append(out / EXPORT_FILE)
+    diff = _max_diff(det, pose_t, out, cfg) if check else None
+    return ExportResult(files, diff, exporter)
