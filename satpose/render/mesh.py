@@ -35,21 +35,29 @@ ANTENNA_BASES = np.array(
 @dataclass(frozen=True)
 class Mesh:
     """Flat-shaded triangle soup: ``vertices`` (T*3, 3), ``normals`` (T*3, 3) and
-    ``materials`` (T*3,) per vertex, three consecutive vertices per triangle."""
+    ``materials`` (T*3,) per vertex, three consecutive vertices per triangle.
+
+    ``anchors`` (T*3, 3) is, for a rod vertex, the point on the rod's axis it was
+    built around (the renderer widens rods thinner than a pixel about it), and the
+    vertex itself elsewhere.
+    """
 
     vertices: np.ndarray
     normals: np.ndarray
     materials: np.ndarray
+    anchors: np.ndarray | None = None
 
     @property
     def n_triangles(self) -> int:
         return len(self.vertices) // 3
 
     def interleaved(self) -> np.ndarray:
-        """(T*3, 7) float32 rows ``x y z nx ny nz material`` for a vertex buffer."""
-        return np.concatenate(
-            [self.vertices, self.normals, self.materials[:, None].astype(np.float64)], axis=1
-        ).astype(np.float32)
+        """(T*3, 10) float32 rows ``x y z nx ny nz material ax ay az`` for a vertex buffer."""
+        anchors = self.vertices if self.anchors is None else self.anchors
+        mats = self.materials[:, None].astype(np.float64)
+        return np.concatenate([self.vertices, self.normals, mats, anchors], axis=1).astype(
+            np.float32
+        )
 
 
 def _quad(a, b, c, d, material: int, outward: np.ndarray | None = None):
@@ -61,7 +69,7 @@ def _quad(a, b, c, d, material: int, outward: np.ndarray | None = None):
     if outward is not None and np.dot(n, outward) < 0:
         n = -n
     verts = np.array([a, b, c, a, c, d])
-    return verts, np.tile(n, (6, 1)), np.full(6, material)
+    return verts, np.tile(n, (6, 1)), np.full(6, material), verts
 
 
 def _box_faces(corners: np.ndarray, material: int):
@@ -93,13 +101,21 @@ def _rod(base: np.ndarray, tip: np.ndarray, radius: float, sides: int, material:
         j = (i + 1) % sides
         p0, p1 = base + ring[i], base + ring[j]
         q0, q1 = tip + ring[i], tip + ring[j]
-        parts.append(_quad(p0, p1, q1, q0, material, outward=ring[i] + ring[j]))
+        verts, normals, mats, _ = _quad(p0, p1, q1, q0, material, outward=ring[i] + ring[j])
+        # the quad's vertices are p0 p1 q1 p0 q1 q0: anchored on base, base, tip, ...
+        parts.append((verts, normals, mats, np.array([base, base, tip, base, tip, tip])))
     for centre, out in ((tip, axis_n), (base, -axis_n)):
         tris = np.array(
             [[centre, centre + ring[i], centre + ring[(i + 1) % sides]] for i in range(sides)]
         )
+        k = 3 * sides
         parts.append(
-            (tris.reshape(-1, 3), np.tile(out, (3 * sides, 1)), np.full(3 * sides, material))
+            (
+                tris.reshape(-1, 3),
+                np.tile(out, (k, 1)),
+                np.full(k, material),
+                np.tile(centre, (k, 1)),
+            )
         )
     return parts
 
@@ -119,7 +135,7 @@ def tango_mesh() -> Mesh:
     panel = _box_faces(np.concatenate([panel_top, inset]), SOLAR)
     # Only the panel's top face is cells; its thin edges are structure.
     parts.append(panel[0])
-    parts += [(v, n, np.full_like(m, STRUCTURE)) for v, n, m in panel[2:]]
+    parts += [(v, n, np.full_like(m, STRUCTURE), a) for v, n, m, a in panel[2:]]
 
     for base, tip in zip(ANTENNA_BASES, kp[8:], strict=True):
         parts += _rod(base, tip, ROD_RADIUS, ROD_SIDES, ROD)
@@ -127,7 +143,8 @@ def tango_mesh() -> Mesh:
     verts = np.concatenate([p[0] for p in parts])
     normals = np.concatenate([p[1] for p in parts])
     mats = np.concatenate([p[2] for p in parts]).astype(np.int32)
-    return Mesh(verts, normals, mats)
+    anchors = np.concatenate([p[3] for p in parts])
+    return Mesh(verts, normals, mats, anchors)
 
 
 __all__ = ["MLI", "ROD", "SOLAR", "STRUCTURE", "Mesh", "tango_mesh"]

@@ -28,6 +28,7 @@ from satpose.tango import BOUNDING_RADIUS
 NEAR, FAR = 0.05, 200.0  # metres
 BACKGROUND_DEPTH = 1.0e4  # depth written where no spacecraft is
 SHADOW_SIZE = 2048
+MIN_ROD_PX = 0.6  # rods are drawn at least this radius (pixels), dimmed to match
 SAMPLES = 4  # MSAA samples; a mask pixel is one that at least one sample covers
 
 _VERT = """
@@ -40,12 +41,29 @@ uniform vec2 depth_ab;
 in vec3 in_pos;
 in vec3 in_normal;
 in float in_mat;
+in vec3 in_anchor;
+uniform float min_rod_px;
 out vec3 v_cam;
 out vec3 v_normal;
 out vec3 v_body;
+out float v_thin;
 flat out int v_mat;
 void main() {
     vec3 p = R * in_pos + t;
+    v_thin = 1.0;
+    if (int(in_mat + 0.5) == 2) {
+        // A rod thinner than min_rod_px (radius, pixels) is widened to it about its
+        // axis and dimmed in proportion, so that it keeps its brightness on average
+        // and always reaches the mask.
+        vec3 a = R * in_anchor + t;
+        vec3 off = p - a;
+        float len = length(off);
+        float minr = min_rod_px * a.z / K.x;
+        if (len > 0.0 && len < minr) {
+            p = a + off * (minr / len);
+            v_thin = len / minr;
+        }
+    }
     v_cam = p;
     v_normal = R * in_normal;
     v_body = in_pos;
@@ -99,6 +117,7 @@ uniform float crinkle;
 in vec3 v_cam;
 in vec3 v_normal;
 in vec3 v_body;
+in float v_thin;
 flat in int v_mat;
 out vec4 frag;
 
@@ -158,7 +177,7 @@ void main() {
     float spec = pow(max(dot(n, h), 0.0), m.z) * m.y * (m.z + 8.0) / 64.0;
     float diffuse = m.x * max(ndl, 0.0);
     float amb = ambient * m.x * (0.35 + 0.65 * max(dot(n, earth_dir), 0.0));
-    float radiance = sun_intensity * shadow * (diffuse + spec) + amb;
+    float radiance = (sun_intensity * shadow * (diffuse + spec) + amb) * v_thin;
     frag = vec4(radiance, 1.0, v_cam.z, 0.0);
 }
 """
@@ -214,7 +233,7 @@ void main() {
         float haze = exp(-max(miss, 0.0) / 0.008) * (b > 0.0 ? 1.0 : 0.0);
         vec3 pc = normalize(b * d - earth_centre);
         float lit = smoothstep(-0.15, 0.25, dot(pc, sun));
-        frag = vec4(background + gain * 0.35 * haze * lit, 0.0, 0.0, haze);
+        frag = vec4(background + gain * 0.35 * haze * lit, 0.0, 0.0, 0.0);
         return;
     }
     float s = b - sqrt(disc);
@@ -290,9 +309,9 @@ class Renderer:
         self._shadow_prog = ctx.program(vertex_shader=_SHADOW_VERT, fragment_shader=_SHADOW_FRAG)
         self._earth_prog = ctx.program(vertex_shader=_EARTH_VERT, fragment_shader=_EARTH_FRAG)
         vbo = ctx.buffer(self.mesh.interleaved().tobytes())
-        fmt = (vbo, "3f 3f 1f", "in_pos", "in_normal", "in_mat")
+        fmt = (vbo, "3f 3f 1f 3f", "in_pos", "in_normal", "in_mat", "in_anchor")
         self._vao = ctx.vertex_array(self._prog, [fmt])
-        self._shadow_vao = ctx.vertex_array(self._shadow_prog, [(vbo, "3f 12x 4x", "in_pos")])
+        self._shadow_vao = ctx.vertex_array(self._shadow_prog, [(vbo, "3f 28x", "in_pos")])
         tri = np.array([-1, -1, 3, -1, -1, 3], dtype=np.float32)
         self._earth_vao = ctx.vertex_array(
             self._earth_prog, [(ctx.buffer(tri.tobytes()), "2f", "in_xy")]
@@ -393,6 +412,7 @@ class Renderer:
         p["mat_rod"].value = (look.rod_albedo, look.rod_specular, 30.0)
         p["mat_struct"].value = (look.structure_albedo, 0.3, 20.0)
         p["crinkle"].value = look.mli_crinkle
+        p["min_rod_px"].value = MIN_ROD_PX
         p["shadow_map"].value = 0
         self._shadow_tex.use(location=0)
         self._vao.render(moderngl.TRIANGLES)

@@ -17,12 +17,15 @@ from satpose.geometry import Camera, random_quaternions
 EARTH_RADIUS_KM = 6371.0
 #: Distance to the spacecraft (m): SPEED's 12,000 training labels span 3.0-40.25 m,
 #: median 9.7 m. A log-normal with that median, clipped to the range, matches it.
-DISTANCE_RANGE = (3.0, 40.0)
+#: The range is for the body centre, 0.2 m inside SPEED's so that ||r|| (of the
+#: body origin, 0.16 m away) stays within 3-40 m.
+DISTANCE_RANGE = (3.2, 39.8)
 DISTANCE_MEDIAN = 10.0
 DISTANCE_LOG_SIGMA = 0.55
-#: Share of images whose spacecraft centre may sit anywhere up to the image edge
-#: (and so be truncated); the others keep it inside the central 80 %.
-TRUNCATED_SHARE = 0.08
+#: Share of images whose spacecraft may reach past the image edge (truncated).
+TRUNCATED_SHARE = 0.04
+#: Radius (m) about BODY_CENTRE that holds most of the spacecraft's outline.
+SPAN_RADIUS = 0.6
 #: Body point the pose sampler aims at: the middle of the body (m, body frame).
 BODY_CENTRE = np.array([0.0, 0.02, 0.16])
 
@@ -149,16 +152,20 @@ def sample_distance(rng: np.random.Generator) -> float:
 
 def sample_pose(rng: np.random.Generator, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
     """A SPEED-like pose ``(q, r)``: attitude uniform on SO(3), distance log-normal
-    (median 10 m, 3-40 m), body centre at a random pixel, mostly well inside the
-    frame and sometimes near its edge (truncated)."""
+    (median 10 m, 3-40 m), body centre at a random pixel that keeps the spacecraft
+    in frame, except for a few images where it is truncated by the edge."""
     from satpose.geometry import backproject, matrix_from_quat
 
     q = random_quaternions(1, rng)[0]
     dist = sample_distance(rng)
     w, h = camera.width, camera.height
-    margin = 0.0 if rng.random() < TRUNCATED_SHARE else 0.1
-    u = rng.uniform(margin * w, (1 - margin) * w - 1)
-    v = rng.uniform(margin * h, (1 - margin) * h - 1)
+    # Keep the spacecraft's bounding circle in frame, except for a few images whose
+    # centre may come within 0.3 of that radius of the edge (truncated).
+    radius_px = np.array([camera.fx, camera.fy]) * SPAN_RADIUS / dist
+    keep = 0.3 if rng.random() < TRUNCATED_SHARE else 1.0
+    mx, my = np.minimum(keep * radius_px, [w / 2 - 1, h / 2 - 1])
+    u = rng.uniform(mx, w - 1 - mx)
+    v = rng.uniform(my, h - 1 - my)
     ray = backproject(np.array([u, v]), np.array(1.0), camera)
     centre_cam = _unit(ray) * dist
     r = centre_cam - matrix_from_quat(q) @ BODY_CENTRE
