@@ -1,0 +1,170 @@
+"""Speed of the pose network and the detector: training images/s (forward +
+backward + AdamW step) and forward latency at batch 1.
+
+    python bench/bench_model.py                       # quick-preset sizes, CPU
+    python bench/bench_model.py --size 224 --d-model 256 --nhead 8 --layers 2 \
+        --det-size 240 384 --device cuda --amp        # paper-preset sizes
+
+    python bench/bench_model.py --segmentation 40   # classical mask vs rendered truth
+
+Prints one line per measurement; median of ``--repeat`` timed runs after warm-up.
+On a shared CPU, ``--threads 1`` is often faster than 2 (threads wait on each other
+when another process holds a core).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+
+def _timed(fn, warmup: int, repeat: int, sync) -> float:
+    for _ in range(warmup):
+        fn()
+    sync()
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        sync()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def bench_segmentation(n: int) -> None:
+    """Mask IoU and box IoU of ``segment_spacecraft`` against rendered truth."""
+    import numpy as np
+
+    from satpose.data.preprocess import mask_bbox, segment_spacecraft
+    from satpose.geometry import Camera
+    from satpose.render.renderer import Renderer
+    from satpose.render.scene import sample_pose, sample_scene
+
+    cam = Camera.speed().scaled(480, 300)
+    renderer = Renderer(cam)
+    rng = np.random.default_rng(0)
+    for share, name in ((0.0, "black"), (1.0, "earth")):
+        ious, box_ious, times = [], [], []
+        for _ in range(n):
+            q, r = sample_pose(rng, cam)
+            img, mask = renderer.render(q, r, sample_scene(rng, cam, earth_share=share))
+            t0 = time.perf_counter()
+            m = segment_spacecraft(img)
+            times.append(time.perf_counter() - t0)
+            t = mask > 0
+            ious.append((m & t).sum() / max((m | t).sum(), 1))
+            a, b = mask_bbox(m), mask_bbox(t)
+            if a is None or b is None:
+                box_ious.append(0.0)
+                continue
+            iw = max(0.0, min(a[2], b[2]) - max(a[0], b[0]) + 1)
+            ih = max(0.0, min(a[3], b[3]) - max(a[1], b[1]) + 1)
+            area = lambda z: (z[2] - z[0] + 1) * (z[3] - z[1] + 1)  # noqa: E731
+            box_ious.append(iw * ih / (area(a) + area(b) - iw * ih))
+        print(
+            f"segmentation {name:5s} background, {n} images 480x300: mask IoU mean "
+            f"{np.mean(ious):.3f} median {np.median(ious):.3f}; box IoU mean "
+            f"{np.mean(box_ious):.3f} median {np.median(box_ious):.3f}; "
+            f"{1e3 * np.median(times):.1f} ms/image"
+        )
+    renderer.release()
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--backbone", default="efficientnet_b0")
+    ap.add_argument("--size", type=int, default=128, help="crop side (pixels)")
+    ap.add_argument("--d-model", type=int, default=64)
+    ap.add_argument("--nhead", type=int, default=4)
+    ap.add_argument("--layers", type=int, default=1, help="encoder and decoder layers")
+    ap.add_argument("--ff", type=int, default=None, help="dim_feedforward (2 x d_model)")
+    ap.add_argument("--det-backbone", default="tinynet_d")
+    ap.add_argument("--det-size", type=int, nargs=2, default=(80, 128), metavar=("H", "W"))
+    ap.add_argument("--batch", type=int, default=16)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--amp", action="store_true", help="bf16/fp16 autocast (GPU)")
+    ap.add_argument("--warmup", type=int, default=2)
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument(
+        "--segmentation",
+        type=int,
+        default=0,
+        metavar="N",
+        help="only measure segment_spacecraft on N rendered images per background",
+    )
+    a = ap.parse_args()
+    if a.segmentation:
+        bench_segmentation(a.segmentation)
+        return
+
+    import torch
+
+    from satpose.model import create_detector, create_pose_net
+    from satpose.training.losses import detector_loss, pose_loss
+
+    torch.set_num_threads(a.threads)
+    torch.manual_seed(0)
+    dev = torch.device(a.device)
+    sync = torch.cuda.synchronize if dev.type == "cuda" else (lambda: None)
+    amp = torch.autocast(dev.type, dtype=torch.float16 if dev.type == "cuda" else torch.bfloat16)
+    ctx = amp if a.amp else torch.autocast(dev.type, enabled=False)
+    pose = create_pose_net(
+        {
+            "backbone": a.backbone,
+            "input_size": (a.size, a.size),
+            "d_model": a.d_model,
+            "nhead": a.nhead,
+            "num_encoder_layers": a.layers,
+            "num_decoder_layers": a.layers,
+            "dim_feedforward": a.ff or 2 * a.d_model,
+        }
+    ).to(dev)
+    det = create_detector({"backbone": a.det_backbone, "input_size": tuple(a.det_size)}).to(dev)
+    n_pose = sum(p.numel() for p in pose.parameters()) / 1e6
+    n_det = sum(p.numel() for p in det.parameters()) / 1e6
+    print(f"device {a.device}, threads {a.threads}, amp {a.amp}")
+    print(f"pose net {a.backbone} {a.size}x{a.size} d_model {a.d_model}: {n_pose:.2f} M params")
+    print(f"detector {a.det_backbone} {a.det_size[0]}x{a.det_size[1]}: {n_det:.2f} M params")
+
+    x = torch.rand(a.batch, 1, a.size, a.size, device=dev)
+    tgt = {"t": torch.zeros(a.batch, 3, device=dev), "q": torch.ones(a.batch, 4, device=dev) / 2}
+    xd = torch.rand(a.batch, 1, *a.det_size, device=dev)
+    bd = torch.tensor([[0.3, 0.3, 0.6, 0.6]], device=dev).expand(a.batch, 4)
+    opt_p = torch.optim.AdamW(pose.parameters(), lr=1e-4)
+    opt_d = torch.optim.AdamW(det.parameters(), lr=1e-4)
+
+    def step_pose():
+        with ctx:
+            loss = pose_loss(pose(x), tgt)["total"]
+        opt_p.zero_grad(set_to_none=True)
+        loss.backward()
+        opt_p.step()
+
+    def step_det():
+        with ctx:
+            loss = detector_loss(det(xd), bd)
+        opt_d.zero_grad(set_to_none=True)
+        loss.backward()
+        opt_d.step()
+
+    pose.train()
+    det.train()
+    t = _timed(step_pose, a.warmup, a.repeat, sync)
+    print(f"pose train      batch {a.batch}: {a.batch / t:8.1f} images/s")
+    t = _timed(step_det, a.warmup, a.repeat, sync)
+    print(f"detector train  batch {a.batch}: {a.batch / t:8.1f} images/s")
+    pose.eval()
+    det.eval()
+    x1, xd1 = x[:1], xd[:1]
+    with torch.no_grad():
+        t_p = _timed(lambda: pose(x1), a.warmup, a.repeat * 4, sync)
+        t_d = _timed(lambda: det(xd1), a.warmup, a.repeat * 4, sync)
+    print(f"pose latency    batch 1: {1e3 * t_p:8.2f} ms")
+    print(f"detector latency batch 1: {1e3 * t_d:7.2f} ms")
+    print(f"detector + pose batch 1: {1e3 * (t_p + t_d):8.2f} ms (network time only)")
+
+
+if __name__ == "__main__":
+    main()
