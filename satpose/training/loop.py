@@ -362,7 +362,13 @@ def train_run(
 
     matcher = build_matcher(ds, cfg.data.hist_match_target)
     train_ds = PoseTrainDataset(
-        train_labels, train_split.image_path, camera, cfg, seed=cfg.seed, matcher=matcher
+        train_labels,
+        train_split.image_path,
+        camera,
+        cfg,
+        seed=cfg.seed,
+        matcher=matcher,
+        mask_path=train_split.mask_path,
     )
     bs = cfg.data.batch_size
     if len(train_ds) < bs * info.world_size:

@@ -96,6 +96,7 @@ class PoseTrainDataset(Dataset):
         seed: int,
         train: bool = True,
         matcher: HistogramMatcher | None = None,
+        mask_path=None,
     ) -> None:
         self.labels = [lb for lb in labels if lb.has_pose]
         if not self.labels:
@@ -106,6 +107,7 @@ class PoseTrainDataset(Dataset):
         self.seed = int(seed)
         self.train = train
         self.matcher = matcher
+        self.mask_path = mask_path
         self.epoch = 0
 
     def set_epoch(self, epoch: int) -> None:
@@ -113,6 +115,22 @@ class PoseTrainDataset(Dataset):
 
     def __len__(self) -> int:
         return len(self.labels)
+
+    def _rotate(self, label: Label, img: np.ndarray, cam: Camera, rng: np.random.Generator):
+        """A random in-plane rotation of the whole image with q, r and the box rotated
+        consistently (:func:`satpose.data.augment.random_in_plane_rotation`)."""
+        from satpose.data.augment import random_in_plane_rotation
+
+        mask = None
+        mask_path = self.mask_path(label) if self.mask_path is not None else None
+        if mask_path is not None and Path(mask_path).is_file():
+            mask = read_gray(mask_path) > 127
+            if mask.shape != img.shape:
+                mask = None
+        rs = random_in_plane_rotation(
+            img, label.q, label.r, cam, rng, self.cfg.data.augment.max_rotate_deg, mask=mask
+        )
+        return rs.image, rs.q, rs.r, np.asarray(rs.bbox, dtype=np.float64)
 
     def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
         label = self.labels[i]
@@ -126,12 +144,16 @@ class PoseTrainDataset(Dataset):
             sx, sy = w / cam.width, h / cam.height
             cam, box = cam.scaled(w, h), box * np.array([sx, sy, sx, sy])
         d = self.cfg.data
+        q_lab, r_lab = label.q, label.r
+        aug = d.augment
+        if self.train and aug.enabled and aug.rotate_p > 0 and rng.random() < aug.rotate_p:
+            img, q_lab, r_lab, box = self._rotate(label, img, cam, rng)
         det = detector_input(to_float(img), self.cfg.model.detector.input_size)
         jitter = (d.crop_jitter, 2.0 * d.crop_jitter) if self.train and d.crop_jitter > 0 else None
         crop = crop_window(box, self.cfg.crop_wh, scale=d.crop_scale, jitter=jitter, rng=rng)
         patch = apply_crop(img, crop)
         patch = augment_crop(patch, d.augment, rng) if self.train else to_float(patch)
-        t, q = encode_pose(label.q, label.r, crop, cam)
+        t, q = encode_pose(q_lab, r_lab, crop, cam)
         return {
             "det_image": torch.from_numpy(np.ascontiguousarray(det))[None],
             "det_box": torch.from_numpy(boxes_to_normalized(box, w, h).astype(np.float32)),

@@ -1,7 +1,10 @@
 # CPU preset: learns in at most 15 minutes on 2 cores at low resolution.
-# Small crops (128 px) and detector input (80 x 128) keep a step cheap; the
-# EfficientNet-B0 backbone and the dual-channel transformer are the paper's,
-# narrowed (d_model 64, one encoder and one decoder layer per channel).
+# Small crops (128 px) and detector input (80 x 128) keep a step cheap. Backbones:
+# timm's tinynet_e, the smallest of the EfficientNet family (MBConv + squeeze-
+# excitation, scaled down), about 4x cheaper than EfficientNet-B0 at this size;
+# the dual-channel transformer is the paper's, narrowed (d_model 64, one encoder
+# and one decoder layer per channel). One torch thread for the networks and one
+# data-loader worker process use the two cores.
 seed: 0
 data:
   crop_scale: 1.25
@@ -16,9 +19,11 @@ data:
     noise_var: 0.0022
     blur_noise_p: 0.5
     photometric_p: 0.3
+    rotate_p: 0.5
+    max_rotate_deg: 180.0
 model:
   pose:
-    backbone: efficientnet_b0
+    backbone: tinynet_e
     input_size: [128, 128]
     level_t: 3
     level_r: 4
@@ -36,15 +41,16 @@ model:
     input_size: [80, 128]
     channels: 32
 optim:
-  lr: 2.0e-3
+  lr: 1.5e-3
   weight_decay: 1.0e-4
   schedule: cosine
   warmup_fraction: 0.03
-  epochs: 8
+  epochs: 5
   grad_clip: 5.0
 runtime:
   device: auto
   amp: true
   minutes: 15
+  threads: 1
   checkpoint_every: 100
   log_every: 10

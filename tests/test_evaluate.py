@@ -1,0 +1,113 @@
+"""``satpose evaluate``: per_image.csv / metrics.json layouts, numbers that agree with
+satpose.metrics on the same arrays, and the CLI's Table II output."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+pytest.importorskip("torch")
+pytest.importorskip("timm")
+
+from satpose.data.example import write_example_dataset  # noqa: E402
+from satpose.errors import SatposeError  # noqa: E402
+from satpose.metrics import (  # noqa: E402
+    PER_IMAGE_COLUMNS,
+    bbox_iou,
+    read_per_image_csv,
+    rotation_error_deg,
+    speed_score,
+    translation_error_m,
+)
+
+METRICS_KEYS = {
+    "n",
+    "table2",
+    "speed_score",
+    "speedplus_score",
+    "mean_t_rel",
+    "median_t_rel",
+    "split",
+    "dataset",
+}
+TABLE2_KEYS = {"mean_iou", "median_iou", "mean_rot_deg", "median_rot_deg", "mean_t_m", "median_t_m"}
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    from test_training import tiny_config
+
+    from satpose.training.api import train
+
+    base = tmp_path_factory.mktemp("eval")
+    data = write_example_dataset(
+        base / "ds", layout="speedplus", n_train=4, n_test=3, size=(128, 80)
+    )
+    run = base / "run"
+    train(data, run, tiny_config(**{"optim.epochs": 1}), progress=False)
+    return data, run
+
+
+def test_evaluate_writes_documented_layouts(trained, tmp_path):
+    from satpose.data.layout import Dataset
+    from satpose.evaluation.evaluate import evaluate_run
+
+    data, run = trained
+    res = evaluate_run(run, data, split="validation", progress=False)
+    assert res.out_dir == run / "eval" / "synthetic_validation"
+    header = (res.out_dir / "per_image.csv").read_text().splitlines()[0].split(",")
+    assert header == list(PER_IMAGE_COLUMNS)
+    metrics = json.loads((res.out_dir / "metrics.json").read_text())
+    assert metrics.keys() >= METRICS_KEYS and set(metrics["table2"]) == TABLE2_KEYS
+    assert metrics["n"] == 3 and metrics["split"] == "synthetic/validation"
+
+    # recompute every number from the arrays in the CSV with satpose.metrics
+    rows = read_per_image_csv(res.out_dir / "per_image.csv")
+    col = lambda *names: np.array([[r[n] for n in names] for r in rows])  # noqa: E731
+    q_est, q_gt = (
+        col("qw_est", "qx_est", "qy_est", "qz_est"),
+        col("qw_gt", "qx_gt", "qy_gt", "qz_gt"),
+    )
+    r_est, r_gt = col("rx_est", "ry_est", "rz_est"), col("rx_gt", "ry_gt", "rz_gt")
+    b_est = col("box_est_x0", "box_est_y0", "box_est_x1", "box_est_y1")
+    b_gt = col("box_gt_x0", "box_gt_y0", "box_gt_x1", "box_gt_y1")
+    t2 = metrics["table2"]
+    assert t2["mean_rot_deg"] == pytest.approx(np.mean(rotation_error_deg(q_est, q_gt)))
+    assert t2["median_t_m"] == pytest.approx(np.median(translation_error_m(r_est, r_gt)))
+    assert t2["mean_iou"] == pytest.approx(np.mean(bbox_iou(b_est, b_gt)))
+    assert metrics["speed_score"] == pytest.approx(speed_score(q_est, r_est, q_gt, r_gt))
+    assert metrics["speedplus_score"] == pytest.approx(
+        speed_score(q_est, r_est, q_gt, r_gt, apply_thresholds=True)
+    )
+    # the ground truth in the CSV is the dataset's, in its order
+    labels = Dataset.open(data).split("synthetic/validation").labels
+    assert [r["filename"] for r in rows] == [lb.filename for lb in labels]
+    np.testing.assert_allclose(q_gt, np.stack([lb.q for lb in labels]))
+    np.testing.assert_allclose(b_gt, np.stack([lb.extra["bbox"] for lb in labels]))
+    assert all(math.isfinite(v) for v in r_est.ravel())
+
+
+def test_evaluate_cli_and_errors(trained, tmp_path, capsys):
+    from satpose.cli import app
+    from satpose.evaluation.evaluate import evaluate_run
+
+    data, run = trained
+    out = tmp_path / "ev"
+    app(["evaluate", str(run), str(data), "--hist-match", "--out", str(out)], standalone_mode=False)
+    text = capsys.readouterr().out
+    assert "Proposed (paper)" in text and "SPEED score" in text and "satpose" in text
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["hist_match"] is True and metrics["split"] == "synthetic/validation"
+    with pytest.raises(SatposeError, match="no poses"):
+        evaluate_run(run, data, domain="lightbox", progress=False)  # unlabelled test split
+    with pytest.raises(SatposeError, match="not found"):
+        evaluate_run(run, data, split="nope", progress=False)
+    (run / "pose.safetensors").rename(run / "pose.bak")
+    try:
+        with pytest.raises(SatposeError, match="pose.safetensors"):
+            evaluate_run(run, data, progress=False)
+    finally:
+        (run / "pose.bak").rename(run / "pose.safetensors")

@@ -1,0 +1,86 @@
+"""``satpose predict``: the Kelvins 2019 CSV, the JSON with boxes and timings, and the
+camera scaled to the image size."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+pytest.importorskip("torch")
+pytest.importorskip("timm")
+
+from satpose.data.example import write_example_dataset  # noqa: E402
+from satpose.errors import SatposeError  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    from test_training import tiny_config
+
+    from satpose.training.api import train
+
+    base = tmp_path_factory.mktemp("pred")
+    data = write_example_dataset(base / "ds", layout="speed", n_train=6, n_test=2, size=(128, 80))
+    run = base / "run"
+    train(data, run, tiny_config(**{"optim.epochs": 1}), progress=False)
+    return data, run
+
+
+def test_predict_cli_writes_kelvins_csv_and_json(trained, tmp_path):
+    from satpose.cli import app
+
+    data, run = trained
+    out = tmp_path / "sub"
+    app(
+        ["predict", str(run), str(data / "images" / "test"), "--out", str(out)],
+        standalone_mode=False,
+    )
+    names = sorted(p.name for p in (data / "images" / "test").iterdir())
+    rows = list(csv.reader((tmp_path / "sub.csv").open()))
+    assert [r[0] for r in rows] == names  # no header, one row per image
+    assert all(len(r) == 8 for r in rows)
+    q = np.array([[float(v) for v in r[1:5]] for r in rows])
+    np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-9)
+    doc = json.loads((tmp_path / "sub.json").read_text())
+    assert [p["filename"] for p in doc["predictions"]] == names
+    for p, r in zip(doc["predictions"], rows, strict=True):
+        assert p["q"] == [float(v) for v in r[1:5]] and p["r"] == [float(v) for v in r[5:8]]
+        assert len(p["box"]) == 4 and p["timings_ms"]["pose_ms"] > 0
+    assert doc["camera"]["width"] == 128
+    from satpose.data.submission import read_submission
+
+    sub = read_submission(tmp_path / "sub.csv", challenge="speed")
+    assert [s.filename for s in sub] == names
+
+
+def test_predictor_scales_camera_to_image(trained):
+    import cv2
+
+    from satpose.evaluation.predict import Predictor
+    from satpose.geometry import Camera
+
+    data, run = trained
+    pred = Predictor.from_run(run, camera=Camera.speed())
+    img = cv2.imread(str(next((data / "images" / "test").iterdir())), cv2.IMREAD_GRAYSCALE)
+    (a,) = pred.predict([img])
+    (b,) = pred.predict([cv2.resize(img, (256, 160), interpolation=cv2.INTER_LINEAR)])
+    assert a.q.shape == (4,) and a.r.shape == (3,) and a.box.shape == (4,)
+    assert np.all(a.box[2:] <= 128 + 1) and np.all(b.box[2:] <= 256 + 1)
+    with pytest.raises(SatposeError, match="grayscale"):
+        pred.predict([np.zeros((10, 10, 3), np.uint8)])
+
+
+def test_predict_bad_inputs(trained, tmp_path):
+    from satpose.evaluation.predict import Predictor, list_images
+
+    _, run = trained
+    with pytest.raises(SatposeError, match="no such file"):
+        list_images([tmp_path / "missing.png"])
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(SatposeError, match="holds no images"):
+        list_images([tmp_path / "empty"])
+    with pytest.raises(SatposeError, match="run folder not found"):
+        Predictor.from_run(tmp_path / "norun")
