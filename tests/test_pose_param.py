@@ -169,3 +169,15 @@ def test_bad_inputs() -> None:
         encode_pose(
             np.tile([1.0, 0, 0, 0], (3, 1)), np.tile([0, 0, 5.0], (3, 1)), [crop, crop], camera
         )
+
+
+def test_crop_array_forms_agree() -> None:
+    camera = Camera.speed()
+    rng = np.random.default_rng(5)
+    q, r, crops = _random_case(rng, camera, 4)
+    a = encode_pose(q, r, crops, camera)
+    b = encode_pose(q, r, np.stack([c.as_array() for c in crops]), camera)
+    np.testing.assert_array_equal(a[0], b[0])
+    assert CropTransform.from_array(crops[0].as_array()) == crops[0]
+    full = CropTransform.full_image(1920, 1200, 160, 100)
+    assert (full.x0, full.y0, full.width, full.height) == (0.0, 0.0, 1920.0, 1200.0)
