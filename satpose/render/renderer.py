@@ -165,16 +165,20 @@ void main() {
     } else if (v_mat == 1) {
         m = mat_solar;
         // Cell grid: thin bright gaps between 6 x 4 cm cells.
-        vec2 c = fract(v_body.xy / vec2(0.06, 0.04));
+        vec2 cell = v_body.xy / vec2(0.06, 0.04);
+        vec2 c = fract(cell);
         float gap = step(c.x, 0.06) + step(c.y, 0.08);
         m.x = mix(m.x, 0.35, clamp(gap, 0.0, 1.0));
+        // Each cell sits a little tilted, so a sun glint lights some cells, not all.
+        vec3 id = vec3(floor(cell), 0.5);
+        n = normalize(n + 0.05 * (vec3(hash(id), hash(id + 3.1), hash(id + 5.3)) - 0.5));
     } else if (v_mat == 2) {
         m = mat_rod;
     }
     float ndl = dot(n, sun);
     float shadow = ndl > 0.0 ? lit_fraction(v_cam, normalize(v_normal)) : 0.0;
     vec3 h = normalize(sun + view);
-    float spec = pow(max(dot(n, h), 0.0), m.z) * m.y * (m.z + 8.0) / 64.0;
+    float spec = pow(max(dot(n, h), 0.0), m.z) * m.y;
     float diffuse = m.x * max(ndl, 0.0);
     float amb = ambient * m.x * (0.35 + 0.65 * max(dot(n, earth_dir), 0.0));
     float radiance = (sun_intensity * shadow * (diffuse + spec) + amb) * v_thin;
@@ -320,11 +324,51 @@ class Renderer:
         self._shadow_tex.compare_func = ""
         self._shadow_tex.repeat_x = self._shadow_tex.repeat_y = False
         self._shadow_fbo = ctx.framebuffer(depth_attachment=self._shadow_tex)
-        self._msaa_fbo = ctx.framebuffer(
-            color_attachments=[ctx.renderbuffer((w, h), 4, samples=SAMPLES, dtype="f4")],
-            depth_attachment=ctx.depth_renderbuffer((w, h), samples=SAMPLES),
+        self._targets: dict[tuple[int, int], tuple] = {}
+        # The background (Earth) is smooth: rendered at half resolution for large images.
+        self._bg_scale = 2 if w >= 960 else 1
+        bw, bh = -(-w // self._bg_scale), -(-h // self._bg_scale)
+        self._bg_size = (bw, bh)
+        self._bg_fbo = ctx.framebuffer(
+            color_attachments=[ctx.renderbuffer((bw, bh), 4, dtype="f4")]
         )
-        self._fbo = ctx.framebuffer(color_attachments=[ctx.renderbuffer((w, h), 4, dtype="f4")])
+        lo = self.mesh.vertices.min(axis=0) - 0.02
+        hi = self.mesh.vertices.max(axis=0) + 0.02
+        self._box = np.array(
+            [[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
+        )
+
+    def _target(self, w: int, h: int):
+        """Cached multisampled + resolved framebuffers of at least ``w`` x ``h``
+        (rounded up to 128 px, so that few sizes are ever made)."""
+        key = (
+            min(-(-w // 128) * 128, self._pinhole.width),
+            min(-(-h // 128) * 128, self._pinhole.height),
+        )
+        if key not in self._targets:
+            ctx = self.ctx
+            msaa = ctx.framebuffer(
+                color_attachments=[ctx.renderbuffer(key, 4, samples=SAMPLES, dtype="f4")],
+                depth_attachment=ctx.depth_renderbuffer(key, samples=SAMPLES),
+            )
+            single = ctx.framebuffer(color_attachments=[ctx.renderbuffer(key, 4, dtype="f4")])
+            self._targets[key] = (msaa, single)
+        return self._targets[key]
+
+    def _crop(self, R: np.ndarray, t: np.ndarray) -> tuple[int, int, int, int] | None:
+        """Pixel window ``(x0, y0, x1, y1)`` (exclusive ends) of the pinhole image that
+        holds the spacecraft, from its projected bounding box; None when out of view."""
+        cam = self._pinhole
+        p = self._box @ R.T + t
+        if np.any(p[:, 2] <= NEAR):
+            return (0, 0, cam.width, cam.height)
+        u = cam.fx * p[:, 0] / p[:, 2] + cam.cx
+        v = cam.fy * p[:, 1] / p[:, 2] + cam.cy
+        x0, x1 = max(int(np.floor(u.min())) - 2, 0), min(int(np.ceil(u.max())) + 3, cam.width)
+        y0, y1 = max(int(np.floor(v.min())) - 2, 0), min(int(np.ceil(v.max())) + 3, cam.height)
+        if x0 >= x1 or y0 >= y1:
+            return None
+        return x0, y0, x1, y1
 
     # -- set-up -------------------------------------------------------------------------
     @staticmethod
@@ -355,6 +399,7 @@ class Renderer:
     # -- rendering ----------------------------------------------------------------------
     def layers(self, q: np.ndarray, r: np.ndarray, scene: SceneParams) -> RenderLayers:
         """Linear layers of the pose ``(q, r)`` under ``scene``, in ``self.camera``."""
+        import cv2
         import moderngl
 
         ctx = self.ctx
@@ -375,18 +420,23 @@ class Renderer:
             prog["centre"].value = tuple(centre)
             prog["extent"].value = extent
 
-        ctx.enable(moderngl.DEPTH_TEST)
         ctx.disable(moderngl.CULL_FACE)
-        self._shadow_fbo.use()
-        self._shadow_fbo.clear(depth=1.0)
-        self._shadow_vao.render(moderngl.TRIANGLES)
-
-        self._msaa_fbo.use()
-        self._msaa_fbo.clear(look.background_level, 0.0, 0.0, 0.0, depth=1.0)
+        W, H = cam.width, cam.height
+        rad = np.full((H, W), look.background_level, dtype=np.float32)
+        cov = np.zeros((H, W), dtype=np.float32)
+        depth = np.full((H, W), BACKGROUND_DEPTH, dtype=np.float32)
+        earth = np.zeros((H, W), dtype=np.float32)
         if scene.earth is not None:
             e = scene.earth
             ep = self._earth_prog
-            ep["K"].value = (cam.fx, cam.fy, cam.cx, cam.cy)
+            s_ = self._bg_scale
+            # exact pixel-centre mapping of a 1/s image: u' = (u + 0.5) / s - 0.5
+            ep["K"].value = (
+                cam.fx / s_,
+                cam.fy / s_,
+                (cam.cx + 0.5) / s_ - 0.5,
+                (cam.cy + 0.5) / s_ - 0.5,
+            )
             dist = (EARTH_RADIUS_KM + e.altitude_km) / EARTH_RADIUS_KM
             ep["earth_centre"].value = tuple(np.asarray(e.direction) * dist)
             _write_mat3(ep["earth_rot"], np.asarray(e.rotation).reshape(3, 3))
@@ -394,51 +444,80 @@ class Renderer:
             ep["gain"].value = scene.sun_intensity
             ep["background"].value = look.background_level
             ctx.disable(moderngl.DEPTH_TEST)
+            self._bg_fbo.use()
+            self._bg_fbo.clear(0.0, 0.0, 0.0, 0.0)
             self._earth_vao.render(moderngl.TRIANGLES, vertices=3)
+            bw, bh = self._bg_size
+            bg = np.frombuffer(self._bg_fbo.read(components=4, dtype="f4"), dtype=np.float32)
+            bg = bg.reshape(bh, bw, 4)[..., [0, 3]]
+            if s_ != 1:
+                # cv2.resize keeps the same pixel-centre convention
+                bg = cv2.resize(bg, (bw * s_, bh * s_), interpolation=cv2.INTER_LINEAR)
+            rad[:] = bg[:H, :W, 0]
+            earth[:] = bg[:H, :W, 1]
+
+        crop = self._crop(R, t)
+        if crop is not None:
+            x0, y0, x1, y1 = crop
+            msaa, single = self._target(x1 - x0, y1 - y0)
             ctx.enable(moderngl.DEPTH_TEST)
+            self._shadow_fbo.use()
+            self._shadow_fbo.clear(depth=1.0)
+            self._shadow_vao.render(moderngl.TRIANGLES)
 
-        p = self._prog
-        p["K"].value = (cam.fx, cam.fy, cam.cx, cam.cy)
-        p["size"].value = (float(cam.width), float(cam.height))
-        p["depth_ab"].value = ((FAR + NEAR) / (FAR - NEAR), -2.0 * FAR * NEAR / (FAR - NEAR))
-        p["sun"].value = tuple(sun)
-        p["sun_intensity"].value = scene.sun_intensity
-        ed = np.asarray(scene.earth_light_dir, dtype=np.float64)
-        p["earth_dir"].value = tuple(ed / np.linalg.norm(ed))
-        p["ambient"].value = scene.ambient
-        p["shadow_texel"].value = 1.0 / SHADOW_SIZE
-        p["mat_mli"].value = (look.mli_albedo, look.mli_specular, look.mli_shininess)
-        p["mat_solar"].value = (look.solar_albedo, look.solar_specular, look.solar_shininess)
-        p["mat_rod"].value = (look.rod_albedo, look.rod_specular, 30.0)
-        p["mat_struct"].value = (look.structure_albedo, 0.3, 20.0)
-        p["crinkle"].value = look.mli_crinkle
-        p["min_rod_px"].value = MIN_ROD_PX
-        p["shadow_map"].value = 0
-        self._shadow_tex.use(location=0)
-        self._vao.render(moderngl.TRIANGLES)
-
-        ctx.copy_framebuffer(self._fbo, self._msaa_fbo)
-        raw = np.frombuffer(self._fbo.read(components=4, dtype="f4"), dtype=np.float32)
-        raw = raw.reshape(cam.height, cam.width, 4)
+            fw, fh = msaa.size
+            p = self._prog
+            p["K"].value = (cam.fx, cam.fy, cam.cx - x0, cam.cy - y0)
+            p["size"].value = (float(fw), float(fh))
+            p["depth_ab"].value = ((FAR + NEAR) / (FAR - NEAR), -2.0 * FAR * NEAR / (FAR - NEAR))
+            p["sun"].value = tuple(sun)
+            p["sun_intensity"].value = scene.sun_intensity
+            ed = np.asarray(scene.earth_light_dir, dtype=np.float64)
+            p["earth_dir"].value = tuple(ed / np.linalg.norm(ed))
+            p["ambient"].value = scene.ambient
+            p["shadow_texel"].value = 1.0 / SHADOW_SIZE
+            p["mat_mli"].value = (look.mli_albedo, look.mli_specular, look.mli_shininess)
+            p["mat_solar"].value = (look.solar_albedo, look.solar_specular, look.solar_shininess)
+            p["mat_rod"].value = (look.rod_albedo, look.rod_specular, 30.0)
+            p["mat_struct"].value = (look.structure_albedo, 0.3, 20.0)
+            p["crinkle"].value = look.mli_crinkle
+            p["min_rod_px"].value = MIN_ROD_PX
+            p["shadow_map"].value = 0
+            self._shadow_tex.use(location=0)
+            msaa.use()
+            msaa.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+            self._vao.render(moderngl.TRIANGLES)
+            ctx.copy_framebuffer(single, msaa)
+            cw, ch = x1 - x0, y1 - y0
+            sc = np.frombuffer(
+                single.read(viewport=(0, 0, cw, ch), components=4, dtype="f4"), dtype=np.float32
+            ).reshape(ch, cw, 4)
+            # The spacecraft's radiance is coverage-weighted already (cleared to 0):
+            # composite it over the background.
+            c = sc[..., 1]
+            rad[y0:y1, x0:x1] = rad[y0:y1, x0:x1] * (1.0 - c) + sc[..., 0]
+            cov[y0:y1, x0:x1] = c
+            # the depth channel is the coverage-weighted sum of the covered samples' z
+            depth[y0:y1, x0:x1] = np.where(
+                c > 0, sc[..., 2] / np.maximum(c, 1e-6), BACKGROUND_DEPTH
+            )
+            earth[y0:y1, x0:x1] *= 1.0 - c
         if self._maps is not None:
-            import cv2
-
             mx, my = self._maps
-            lin = cv2.remap(raw, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-            near = cv2.remap(raw, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
-            raw = np.concatenate([lin[..., :2], near[..., 2:3], lin[..., 3:]], axis=-1)
-        coverage = np.ascontiguousarray(raw[..., 1])
-        # A resolved pixel that one of the SAMPLES samples covers has coverage 1/SAMPLES;
-        # the depth channel is the coverage-weighted sum of the covered samples' z.
-        mask = np.where(coverage >= 0.5 / SAMPLES, 255, 0).astype(np.uint8)
-        depth = np.where(mask > 0, raw[..., 2] / np.maximum(coverage, 1e-6), BACKGROUND_DEPTH)
-        return RenderLayers(
-            radiance=np.ascontiguousarray(raw[..., 0]),
-            coverage=coverage,
-            mask=mask,
-            depth=depth.astype(np.float32),
-            earth=np.ascontiguousarray(raw[..., 3]),
-        )
+            lin = cv2.remap(
+                np.dstack([rad, cov, earth]),
+                mx,
+                my,
+                cv2.INTER_LINEAR,
+                borderMode=cv2.BORDER_REPLICATE,
+            )
+            rad, cov, earth = (np.ascontiguousarray(lin[..., i]) for i in range(3))
+            depth = cv2.remap(depth, mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_REPLICATE)
+        # A resolved pixel that one of the SAMPLES samples covers has coverage 1/SAMPLES.
+        mask = ((cov >= 0.5 / SAMPLES) * 255).astype(np.uint8)
+        if self._maps is not None:
+            depth = np.where(mask > 0, depth, BACKGROUND_DEPTH).astype(np.float32)
+        return RenderLayers(radiance=rad, coverage=cov, mask=mask, depth=depth, earth=earth)
 
     def render(
         self, q: np.ndarray, r: np.ndarray, scene: SceneParams

@@ -40,13 +40,13 @@ class Look:
     """
 
     name: str
-    mli_albedo: float = 0.68
-    mli_specular: float = 1.6
+    mli_albedo: float = 0.62
+    mli_specular: float = 0.9
     mli_shininess: float = 35.0
     mli_crinkle: float = 0.35  # how strongly the foil's wrinkles tilt its normals
     solar_albedo: float = 0.045
-    solar_specular: float = 0.9
-    solar_shininess: float = 250.0
+    solar_specular: float = 0.8
+    solar_shininess: float = 300.0
     rod_albedo: float = 0.75
     rod_specular: float = 1.0
     structure_albedo: float = 0.35
@@ -68,12 +68,12 @@ SYNTHETIC = Look("synthetic")
 LIGHTBOX = Look(
     "lightbox",
     mli_albedo=0.32,
-    mli_specular=2.6,
+    mli_specular=1.6,
     mli_shininess=80.0,
     mli_crinkle=0.55,
     solar_albedo=0.08,
-    solar_specular=1.6,
-    solar_shininess=120.0,
+    solar_specular=1.2,
+    solar_shininess=150.0,
     rod_albedo=0.55,
     rod_specular=2.0,
     structure_albedo=0.25,
@@ -203,7 +203,8 @@ def sample_scene(
     """
     while True:
         sun = _random_unit(rng)
-        if sun[2] < 0.35:  # z forward: the camera's side is z < 0
+        # z forward: the camera's side is z < 0; grazing and back light are rarer.
+        if sun[2] < -0.2 or (sun[2] < 0.35 and rng.random() < 0.35):
             break
     exposure = float(np.exp(rng.normal(0.0, 0.15))) if rng.random() < 0.5 else 1.0
     glare = float(rng.uniform(0.05, 0.25)) if rng.random() < 0.15 else 0.0
