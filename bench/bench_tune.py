@@ -97,7 +97,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--functions", default="branin,hartmann6")
     ap.add_argument("--methods", default=",".join(METHODS))
-    ap.add_argument("--seeds", type=int, default=10)
+    ap.add_argument("--seeds", type=int, default=10, help="how many seeds to run")
+    ap.add_argument("--first-seed", type=int, default=0, help="run seeds from this one")
     ap.add_argument(
         "--evals", type=int, default=None, help="override 50 (Branin) / 100 (Hartmann-6)"
     )
@@ -114,22 +115,27 @@ def main() -> None:
     summary = {"beta": beta, "functions": {}}
     for fn in args.functions.split(","):
         evals = args.evals or BUDGETS[fn]
-        runs = []
+        folder = args.out / f"{fn}-e{evals}"
+        methods = args.methods.split(",")
+
+        def path(method: str, seed: int, folder: Path = folder) -> Path:
+            tag = f"beta{beta:g}" if method == "gp-ucb" else ""
+            return folder / f"{method}{tag}-seed{seed}.json"
+
         # Seed-major, so an interrupted benchmark has the same seeds for every method.
-        for seed in range(args.seeds):
-            for method in args.methods.split(","):
-                tag = f"beta{beta:g}" if method == "gp-ucb" else ""
-                path = args.out / f"{fn}-e{evals}" / f"{method}{tag}-seed{seed}.json"
-                if path.exists():
-                    runs.append(json.loads(path.read_text()))
+        for seed in range(args.first_seed, args.first_seed + args.seeds):
+            for method in methods:
+                if path(method, seed).exists():
                     continue
                 r = run_one(fn, method, seed, evals, beta)
-                _write_json(path, r)
-                runs.append(r)
+                _write_json(path(method, seed), r)
                 print(f"{fn} {method} seed {seed}: regret {r['regret'][-1]:.3g}", flush=True)
+        # Summarise every seed on disk that all methods have (also other processes' runs).
+        seeds = [k for k in range(1000) if all(path(m, k).exists() for m in methods)]
+        runs = [json.loads(path(m, k).read_text()) for m in methods for k in seeds]
         s = summarise(runs, fn, evals)
-        summary["functions"][fn] = {"evals": evals, "methods": s}
-        print(f"\n{fn}, {evals} evaluations, {args.seeds} seeds: simple regret median [q25, q75]")
+        summary["functions"][fn] = {"evals": evals, "seeds": seeds, "methods": s}
+        print(f"\n{fn}, {evals} evaluations, {len(seeds)} seeds: simple regret median [q25, q75]")
         print(f"{'method':8s} {'at 20':>24s} {'final':>28s} {'s/suggestion':>13s}")
         for method, m in s.items():
             q20 = m["regret_quartiles"][min(20, evals)]
