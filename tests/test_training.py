@@ -335,3 +335,41 @@ def test_ddp_two_processes_gloo(tiny_data, tmp_path):
     # 4 images, batch 1 per rank, 2 ranks: 2 steps each
     assert "steps 2" in outs[0] and "steps 2" in outs[1]
     assert (tmp_path / "run" / "pose.safetensors").is_file()
+
+
+def test_schedule_fit_to_minutes(monkeypatch):
+    from satpose.training import loop
+    from satpose.training.distributed import DistInfo
+
+    f = loop.WarmupCosine(1000, 0.05, 0.01, "cosine")
+    assert f(0) == pytest.approx(1 / 50) and f(49) == pytest.approx(1.0)
+    assert f(1000) == pytest.approx(0.01)
+    f.refit(200)
+    assert f.warmup == 50 and f(200) == pytest.approx(0.01) and f(125) == pytest.approx(0.505)
+    # 1 s per step, 60 s budget, 12 % reserve: ends at about 60 * 0.88 = 52 s of steps
+    clock = iter([100.0, 112.0])
+    monkeypatch.setattr(loop.time, "monotonic", lambda: next(clock))
+    fitted, calib, end = loop._fit_schedule(3, None, 100.0, 1.0, 1000, DistInfo())
+    assert not fitted and calib == (3, 100.0)
+    fitted, calib, end = loop._fit_schedule(15, calib, 100.0, 1.0, 1000, DistInfo())
+    assert fitted and end == 15 + int(60 * 0.88 - 12)
+
+
+def test_paper_preset_runs_on_cpu(tiny_data, tmp_path):
+    """The GPU preset's code path (AMP requested, the paper's optimiser settings) on
+    CPU, with the networks shrunk: AMP is skipped off CUDA and training is float32."""
+    from satpose.training.loop import train_run
+
+    cfg = apply_overrides(
+        load_preset("paper"),
+        {**TINY, "data.max_train_images": 4, "data.workers": 0, "optim.epochs": 1},
+    )
+    assert cfg.runtime.amp
+    res = train_run(tiny_data, tmp_path / "p", cfg, progress=False)
+    assert res.finished and res.steps == 2 and np.isfinite(res.best_score)
+    st = ckpt.load_state(tmp_path / "p" / "checkpoints" / "last.ckpt")
+    assert all(v.dtype != torch.float16 for v in st["pose"].values())
+    with pytest.raises(SatposeError, match="CUDA is not available"):
+        if torch.cuda.is_available():
+            pytest.skip("has CUDA")
+        train_run(tiny_data, tmp_path / "q", apply_overrides(cfg, {"runtime.device": "cuda"}))

@@ -94,6 +94,9 @@ class RuntimeConfig(_Strict):
     device: Literal["auto", "cpu", "cuda"] = "auto"
     amp: bool = True  # mixed precision; used on CUDA only
     minutes: float | None = Field(None, gt=0.0)  # wall-time cap, stops cleanly
+    # shorten the schedule (cosine end) to finish within `minutes`, from the measured
+    # time per step; the fitted length is saved, so resuming stays exact
+    fit_to_minutes: bool = False
     max_steps: int | None = Field(None, ge=1)  # stop after this many steps (checkpointed)
     checkpoint_every: int = Field(200, ge=1)  # steps
     log_every: int = Field(10, ge=1)  # steps

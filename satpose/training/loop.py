@@ -173,13 +173,21 @@ def make_optimizer(params_groups, cfg: TrainConfig) -> torch.optim.Optimizer:
 
 
 class WarmupCosine:
-    """Learning-rate factor: linear warm-up, then cosine to ``min_lr_ratio`` (or flat)."""
+    """Learning-rate factor: linear warm-up, then cosine to ``min_lr_ratio`` (or flat).
+
+    Its attributes are saved with the scheduler's state (LambdaLR keeps a callable
+    object's ``__dict__``), so a refitted schedule resumes as it was."""
 
     def __init__(self, total_steps: int, warmup_fraction: float, min_ratio: float, kind: str):
         self.total = max(1, int(total_steps))
         self.warmup = int(round(warmup_fraction * self.total))
         self.min_ratio = float(min_ratio)
         self.kind = kind
+
+    def refit(self, total_steps: int) -> None:
+        """End the schedule at ``total_steps`` instead (warm-up kept, at most a quarter)."""
+        self.total = max(1, int(total_steps))
+        self.warmup = min(self.warmup, self.total // 4)
 
     def __call__(self, step: int) -> float:
         if self.warmup and step < self.warmup:
@@ -393,6 +401,8 @@ def train_run(
     scaler = torch.amp.GradScaler("cuda", enabled=use_amp)
 
     epoch, batch_in_epoch, step, skipped = 0, 0, 0, 0
+    end_step = total_steps  # lowered once by runtime.fit_to_minutes
+    fitted = False
     best_score, best_epoch, history = math.inf, -1, []
     if resuming:
         state = ckpt.load_state(out / CKPT_NAME)
@@ -408,6 +418,7 @@ def train_run(
         skipped = state["nonfinite_skipped"]
         best_score, best_epoch = state["best_score"], state["best_epoch"]
         history = list(state["history"])
+        end_step, fitted = state["end_step"], state["fitted"]
         ckpt.set_rng_state(state["rng"])
         if state.get("world_size", 1) != info.world_size:
             raise SatposeError(
@@ -476,6 +487,8 @@ def train_run(
             "rng": ckpt.rng_state(),
             "world_size": info.world_size,
             "finished": finished,
+            "end_step": end_step,
+            "fitted": fitted,
         }
 
     def save(finished: bool = False) -> None:
@@ -538,6 +551,9 @@ def train_run(
     from tqdm.auto import tqdm
 
     stopped_by = ""
+    done = False
+    calib_from: tuple[int, float] | None = None
+    lr_factor = sched.lr_lambdas[0]
     last_row: dict[str, Any] = history[-1] if history else {}
     try:
         while epoch < o.epochs:
@@ -617,12 +633,31 @@ def train_run(
                 time_up = minutes is not None and time.monotonic() - t_start > 60.0 * minutes
                 time_up = broadcast_flag(time_up, info)
                 max_up = cfg.runtime.max_steps is not None and step >= cfg.runtime.max_steps
+                if cfg.runtime.fit_to_minutes and minutes is not None and not fitted:
+                    fitted, calib_from, new_end = _fit_schedule(
+                        step, calib_from, t_start, minutes, end_step, info
+                    )
+                    if fitted:
+                        end_step = new_end
+                        lr_factor.refit(end_step)
+                if step >= end_step:
+                    done = True
+                    break
                 if time_up or max_up:
                     stopped_by = "minutes" if time_up else "max_steps"
                     break
                 if step % cfg.runtime.checkpoint_every == 0:
                     save()
             bar.close()
+            if done:
+                if batch_in_epoch < n_batches:  # the fitted schedule ended mid-epoch
+                    last_row = run_validation(epoch, sums, n_seen)
+                    epoch, batch_in_epoch = o.epochs, 0
+                else:
+                    epoch, batch_in_epoch = o.epochs, 0
+                    last_row = run_validation(o.epochs - 1, sums, n_seen)
+                save(finished=True)
+                break
             if stopped_by:
                 if stopped_by == "minutes" and batch_in_epoch < n_batches:
                     last_row = run_validation(epoch, sums, n_seen)
@@ -631,7 +666,7 @@ def train_run(
             ep_done = epoch
             epoch += 1
             batch_in_epoch = 0
-            if (ep_done + 1) % cfg.runtime.val_every == 0 or epoch == o.epochs:
+            if (ep_done + 1) % cfg.runtime.val_every == 0 or epoch >= o.epochs:
                 last_row = run_validation(ep_done, sums, n_seen)
             save(finished=epoch >= o.epochs)
     finally:
@@ -651,6 +686,30 @@ def train_run(
         stopped_by=stopped_by,
         models={"pose": pose_m, "detector": det_m},
     )
+
+
+#: Steps timed before the schedule is fitted to the time budget (after 3 warm-up steps).
+FIT_CALIB_STEPS = (3, 15)
+#: Share of the time budget kept for validation, the final checkpoint and slack.
+FIT_RESERVE = 0.12
+
+
+def _fit_schedule(step, calib_from, t_start, minutes, end_step, info):
+    """``runtime.fit_to_minutes``: after timing a few steps, the step at which the
+    schedule must end to finish within ``minutes``. Rank 0 decides; every rank
+    gets the same value. Returns ``(fitted, calib_from, new_end_step)``."""
+    now = time.monotonic()
+    lo, hi = FIT_CALIB_STEPS
+    if calib_from is None:
+        return False, ((step, now) if step >= lo else None), end_step
+    s0, t0 = calib_from
+    if step - s0 < hi - lo:
+        return False, calib_from, end_step
+    per_step = (now - t0) / (step - s0)
+    left = 60.0 * minutes * (1.0 - FIT_RESERVE) - (now - t_start)
+    new_end = min(end_step, step + max(1, int(left / max(per_step, 1e-6))))
+    t = all_reduce_sum(torch.tensor([float(new_end) if info.is_main else 0.0]), info)
+    return True, calib_from, int(t.item())
 
 
 def build_train_histogram(paths: list[Path], read) -> dict:

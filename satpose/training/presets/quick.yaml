@@ -45,12 +45,13 @@ optim:
   weight_decay: 1.0e-4
   schedule: cosine
   warmup_fraction: 0.03
-  epochs: 5
+  epochs: 8  # an upper bound: the schedule is fitted to 15 minutes
   grad_clip: 5.0
 runtime:
   device: auto
   amp: true
   minutes: 15
+  fit_to_minutes: true
   threads: 1
   checkpoint_every: 100
   log_every: 10
