@@ -1,0 +1,126 @@
+"""Latency per image at batch 1 of the whole inference path (detector on the
+downscaled image + crop + pose network + decoding), PyTorch eager vs ONNX Runtime,
+same model, same images, same thread count.
+
+    python bench/bench_onnx.py                    # untrained quick-preset networks
+    python bench/bench_onnx.py --run runs/quick   # a trained run (exported here)
+    python bench/bench_onnx.py --preset paper --threads 2 --repeat 50
+
+Latency does not depend on the weights, so without ``--run`` the networks of the
+preset are built with random weights. Images are 1920x1200 8-bit gray (SPEED size)
+with a bright spacecraft-sized patch, or ``--images DIR``. Prints median and 90th
+percentile per image and the speed-up; targets: ONNX Runtime at most 50 ms per image
+on 2 cores and at least 1.5x faster than eager.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def untrained_run(folder: Path, preset: str) -> Path:
+    import torch
+
+    from satpose.evaluation.predict import camera_to_dict
+    from satpose.geometry import Camera
+    from satpose.model.registry import create_detector, create_pose_net
+    from satpose.training.checkpoint import save_weights
+    from satpose.training.config import load_preset
+
+    cfg = load_preset(preset)
+    torch.manual_seed(0)
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "config.yaml").write_text(cfg.to_yaml())
+    det, pose = create_detector(cfg.model.detector), create_pose_net(cfg.model.pose)
+    save_weights(folder / "detector.safetensors", det.state_dict(), kind="detector")
+    save_weights(folder / "pose.safetensors", pose.state_dict(), kind="pose")
+    (folder / "dataset.json").write_text(json.dumps({"camera": camera_to_dict(Camera.speed())}))
+    return folder
+
+
+def make_images(n: int, seed: int = 0) -> list[np.ndarray]:
+    import cv2
+
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        img = rng.integers(0, 20, (1200, 1920)).astype(np.uint8)
+        w = int(rng.integers(80, 600))
+        x, y = int(rng.integers(0, 1920 - w)), int(rng.integers(0, 1200 - w * 0.7))
+        cv2.rectangle(img, (x, y), (x + w, y + int(w * 0.7)), int(rng.integers(120, 255)), -1)
+        out.append(img)
+    return out
+
+
+def timed(fn, images, warmup: int, repeat: int) -> list[float]:
+    for k in range(warmup):
+        fn([images[k % len(images)]])
+    times = []
+    for k in range(repeat):
+        t0 = time.perf_counter()
+        fn([images[k % len(images)]])
+        times.append(1e3 * (time.perf_counter() - t0))
+    return times
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--run", type=Path, help="trained run folder (default: untrained preset)")
+    ap.add_argument("--preset", default="quick", help="preset for the untrained networks")
+    ap.add_argument("--images", type=Path, help="folder of images (default: generated)")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--warmup", type=int, default=5)
+    ap.add_argument("--repeat", type=int, default=40)
+    ap.add_argument("--exporter", default="dynamo", choices=["dynamo", "torchscript"])
+    args = ap.parse_args()
+
+    import torch
+
+    from satpose.evaluation.export import export_run
+    from satpose.evaluation.onnx_predict import OnnxPredictor, read_gray
+    from satpose.evaluation.predict import Predictor, list_images
+
+    torch.set_num_threads(args.threads)
+    torch.set_num_interop_threads(1)
+    with tempfile.TemporaryDirectory() as tmp:
+        run = args.run or untrained_run(Path(tmp) / "run", args.preset)
+        t0 = time.perf_counter()
+        res = export_run(run, Path(tmp) / "onnx", exporter=args.exporter)
+        print(f"export ({res.exporter}): {time.perf_counter() - t0:.1f} s, "
+              f"max |ORT - torch| on network outputs {res.max_abs_diff:.1e}")  # fmt: skip
+        images = (
+            [read_gray(p) for p in list_images([args.images])[:20]]
+            if args.images
+            else make_images(10)
+        )
+        eager = Predictor.from_run(run)
+        ort = OnnxPredictor.load(Path(tmp) / "onnx", threads=args.threads)
+        h, w = images[0].shape
+        print(f"images {w}x{h}, batch 1, {args.threads} threads, {args.repeat} timed runs "
+              f"after {args.warmup} warm-up; torch {torch.__version__}")  # fmt: skip
+        results = {}
+        for name, fn in (("pytorch-eager", eager.predict), ("onnxruntime", ort.predict)):
+            t = timed(fn, images, args.warmup, args.repeat)
+            results[name] = statistics.median(t)
+            p90 = float(np.percentile(t, 90))
+            parts = fn([images[0]])[0].timings
+            print(f"  {name:<14} median {results[name]:7.2f} ms/image  p90 {p90:7.2f} ms  "
+                  f"(detector {parts['detector_ms']:.2f} ms, crop+pose+decode "
+                  f"{parts['pose_ms']:.2f} ms)")  # fmt: skip
+    speedup = results["pytorch-eager"] / results["onnxruntime"]
+    ok_ms = results["onnxruntime"] <= 50.0
+    print(f"speed-up ONNX Runtime vs eager: {speedup:.2f}x (target >= 1.5x: "
+          f"{'met' if speedup >= 1.5 else 'NOT met'}); ONNX Runtime "
+          f"{results['onnxruntime']:.1f} ms/image (target <= 50 ms: "
+          f"{'met' if ok_ms else 'NOT met'})")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,193 @@
+"""``satpose demo [OUT]``: the whole job on built-in synthetic data, from an empty
+folder: render a small SPEED-layout dataset, train the ``quick`` preset, evaluate on
+the test split, write the report, print Table II and the report's path.
+
+Sized to finish within 20 minutes on 2 CPU cores (rendering, then training fitted
+to the minutes left, then evaluation and report). Each finished step is recorded in
+``OUT/demo.json``; a rerun skips finished steps and resumes an interrupted one
+(rendering and training both resume from where they stopped).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from satpose.errors import SatposeError
+
+STATE_FILE = "demo.json"
+TOTAL_MINUTES = 20.0
+RESERVE_MINUTES = 2.5  # evaluation + report after training
+
+
+@dataclass(frozen=True)
+class DemoSize:
+    """How big the demo is: images, their size, and config overrides of ``quick``."""
+
+    name: str
+    n_train: int
+    n_test: int
+    size: tuple[int, int]  # (width, height)
+    max_train_minutes: float
+    overrides: dict = field(default_factory=dict)
+
+
+FULL = DemoSize("full", n_train=1000, n_test=100, size=(640, 400), max_train_minutes=12.0)
+#: Seconds, for the tests: tiny networks, a few steps.
+TINY = DemoSize(
+    "tiny",
+    n_train=10,
+    n_test=4,
+    size=(160, 100),
+    max_train_minutes=1.0,
+    overrides={
+        "model.pose.input_size": [64, 64],
+        "model.pose.d_model": 16,
+        "model.pose.dim_feedforward": 32,
+        "model.pose.head_hidden": 32,
+        "model.detector.input_size": [48, 80],
+        "model.detector.channels": 8,
+        "data.batch_size": 4,
+        "data.workers": 0,
+        "data.max_val_images": 2,
+        "optim.epochs": 1,
+        "runtime.max_steps": 2,
+        "runtime.fit_to_minutes": False,
+        "runtime.checkpoint_every": 1,
+    },
+)
+
+
+@dataclass
+class DemoResult:
+    metrics: dict
+    report: Path
+    seconds: float
+
+
+def _read_state(path: Path) -> dict:
+    if not path.is_file():
+        return {}
+    try:
+        return json.loads(path.read_text())
+    except ValueError:
+        return {}  # a partial write cannot happen (atomic), but a hand-edited file can
+
+
+def _write_state(path: Path, state: dict) -> None:
+    from satpose.data.labels import atomic_write_text
+
+    atomic_write_text(path, json.dumps(state, indent=2) + "\n")
+
+
+def _run_finished(run: Path) -> bool:
+    from satpose.training.checkpoint import load_state
+    from satpose.training.loop import CKPT_NAME
+
+    last = run / CKPT_NAME
+    return last.is_file() and bool(load_state(last).get("finished"))
+
+
+def _render(data: Path, size: DemoSize, workers: int, progress: bool) -> None:
+    from satpose.render import render_dataset
+
+    render_dataset(data, n_train=size.n_train, n_test=size.n_test, size=size.size, seed=0,
+                   workers=workers, progress=progress)  # fmt: skip
+
+
+def _render_in_child(data: Path, size: DemoSize, workers: int, progress: bool) -> None:
+    """Render in a fresh (spawned) process: an OpenGL (EGL) context and torch in one
+    process can crash it, so the training that follows never shares one with it."""
+    import multiprocessing
+
+    proc = multiprocessing.get_context("spawn").Process(
+        target=_render, args=(data, size, workers, progress)
+    )
+    proc.start()
+    proc.join()
+    if proc.exitcode != 0:
+        raise SatposeError(f"{data}: rendering failed (exit code {proc.exitcode}); rerun to resume")
+
+
+def run_demo(
+    out: str | Path, *, tiny: bool = False, echo: Callable[[str], None] = print
+) -> DemoResult:
+    """Run (or resume) the demo in ``out``; returns Table II metrics and the report path."""
+    from satpose.evaluation.report import build_report, table2_text
+
+    size = TINY if tiny else FULL
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise SatposeError(f"{out}: exists and is not a folder")
+    out.mkdir(parents=True, exist_ok=True)
+    state_path = out / STATE_FILE
+    state = _read_state(state_path)
+    if state and state.get("size", {}).get("name") != size.name:
+        raise SatposeError(
+            f"{state_path}: this folder holds a {state.get('size', {}).get('name')!r} demo; "
+            "use another folder"
+        )
+    state.setdefault("size", asdict(size))
+    done: dict = state.setdefault("done", {})
+    data, run = out / "data", out / "run"
+    t0 = time.monotonic()
+
+    def mark(step: str) -> None:
+        done[step] = round(time.monotonic() - t0, 1)
+        _write_state(state_path, state)
+
+    w, h = size.size
+    if "render" not in done:
+        echo(f"[1/4] rendering {size.n_train} training and {size.n_test} test images "
+             f"({w}x{h}) into {data}")  # fmt: skip
+        _render_in_child(data, size, workers=1 if tiny else 2, progress=not tiny)  # fmt: skip
+        mark("render")
+    else:
+        echo(f"[1/4] dataset already rendered in {data}")
+
+    if "train" not in done:
+        from satpose.training.api import train
+        from satpose.training.config import apply_overrides, load_preset
+
+        cfg = apply_overrides(load_preset("quick"), size.overrides)
+        left = TOTAL_MINUTES - RESERVE_MINUTES - (time.monotonic() - t0) / 60.0
+        minutes = max(1.0, min(size.max_train_minutes, left))
+        if _run_finished(run):
+            echo(f"[2/4] training already finished in {run}")
+        else:
+            echo(f"[2/4] training the quick preset for at most {minutes:.1f} min into {run}")
+            res = train(data, run, cfg, minutes=minutes, resume=True, progress=not tiny)
+            echo(f"      best validation SPEED score {res.best_score:.4f} "
+                 f"(epoch {res.best_epoch}, {res.steps} steps)")  # fmt: skip
+        mark("train")
+    else:
+        echo(f"[2/4] already trained in {run}")
+
+    metrics_path = run / "eval" / "test" / "metrics.json"
+    if "evaluate" not in done or not metrics_path.is_file():
+        echo("[3/4] evaluating on the test split")
+        from satpose.evaluation.evaluate import evaluate_run
+
+        evaluate_run(run, data, split="test", progress=not tiny)
+        mark("evaluate")
+    else:
+        echo(f"[3/4] already evaluated: {metrics_path}")
+
+    html = run / "report" / "report.html"
+    if "report" not in done or not html.is_file():
+        echo("[4/4] writing the report")
+        html = build_report(run, split="test").html
+        mark("report")
+    else:
+        echo(f"[4/4] report already written: {html}")
+    metrics = json.loads(metrics_path.read_text())
+    seconds = time.monotonic() - t0
+    echo("")
+    echo(f"Table II on {metrics.get('n', size.n_test)} synthetic test images ({w}x{h}):")
+    echo(table2_text(metrics))
+    echo(f"report: {html}")
+    echo(f"done in {seconds / 60:.1f} min (this invocation)")
+    return DemoResult(metrics, html, seconds)
