@@ -90,4 +90,10 @@ def command(
         progress=progress,
         merge_only=merge,
     )
-    typer.echo(f"wrote {root}")
+    from satpose.data.layout import split_paths
+
+    first = "train" if layout == "speed" else "synthetic/train"
+    if shard and not split_paths(root, layout, first).label_file.is_file():  # type: ignore[arg-type]
+        typer.echo(f"wrote shard {shard} of {root}; the label files appear with the last shard")
+    else:
+        typer.echo(f"wrote {root}")

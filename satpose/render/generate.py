@@ -290,27 +290,31 @@ def merge(plan: Plan, *, strict: bool = False) -> list[str]:
 
 
 # -- the entry point --------------------------------------------------------------------
+def _read_manifest(state: Path) -> dict | None:
+    try:
+        return json.loads(state.read_text())
+    except (OSError, ValueError):
+        return None
+
+
 def _prepare(root: Path, manifest: dict, overwrite: bool) -> None:
-    """Refuse a non-empty folder that is not this same render (unless ``overwrite``)."""
+    """Refuse a non-empty folder that is not this same render (unless ``overwrite``,
+    which also drops the parts of an earlier render with other parameters)."""
     state = root / STATE_DIR / MANIFEST
     if root.exists() and not root.is_dir():
         raise SatposeError(f"{root}: exists and is not a directory")
     if root.is_dir() and any(root.iterdir()):
-        if state.is_file():
-            try:
-                old = json.loads(state.read_text())
-            except ValueError:
-                old = None
-            if old != manifest and not overwrite:
+        same = state.is_file() and _read_manifest(state) == manifest
+        if not same and not overwrite:
+            if state.is_file():
                 raise SatposeError(
                     f"{root}: holds a render with other parameters ({state}); "
                     "pass --overwrite to render into it anyway"
                 )
-        elif not overwrite:
             raise SatposeError(
                 f"{root}: directory is not empty; pass --overwrite to render into it"
             )
-        if overwrite and state.is_file() and json.loads(state.read_text()) != manifest:
+        if not same:
             import shutil
 
             shutil.rmtree(root / STATE_DIR / "parts", ignore_errors=True)
@@ -359,7 +363,7 @@ def render_dataset(
         state = out / STATE_DIR / MANIFEST
         if not state.is_file():
             raise SatposeError(f"{out}: no render to merge ({state} is missing)")
-        if json.loads(state.read_text()) != manifest:
+        if _read_manifest(state) != manifest:
             raise SatposeError(f"{state}: was rendered with other parameters than these")
         merge(plan, strict=True)
         return out

@@ -168,7 +168,7 @@ void main() {
         vec2 cell = v_body.xy / vec2(0.06, 0.04);
         vec2 c = fract(cell);
         float gap = step(c.x, 0.06) + step(c.y, 0.08);
-        m.x = mix(m.x, 0.35, clamp(gap, 0.0, 1.0));
+        m.x = mix(m.x, 0.2, clamp(gap, 0.0, 1.0));
         // Each cell sits a little tilted, so a sun glint lights some cells, not all.
         vec3 id = vec3(floor(cell), 0.5);
         n = normalize(n + 0.05 * (vec3(hash(id), hash(id + 3.1), hash(id + 5.3)) - 0.5));

@@ -41,8 +41,8 @@ class Look:
 
     name: str
     mli_albedo: float = 0.62
-    mli_specular: float = 0.9
-    mli_shininess: float = 35.0
+    mli_specular: float = 1.2
+    mli_shininess: float = 24.0
     mli_crinkle: float = 0.35  # how strongly the foil's wrinkles tilt its normals
     solar_albedo: float = 0.045
     solar_specular: float = 0.8
