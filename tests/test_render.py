@@ -4,8 +4,10 @@ masks and boxes agreeing with labels, determinism, shards, resume, the CLI."""
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import cv2
@@ -343,6 +345,10 @@ def test_interrupted_run_resumes_without_rerendering(tmp_path, monkeypatch):
     assert not (tmp_path / "cut" / "train.json").exists()
     monkeypatch.setattr(generate, "_render_job", lambda *a: calls.append(a[2].filename) or real(*a))
     calls.clear()
+    # a temporary file that a killed writer left behind an hour ago
+    stale = tmp_path / "cut" / "images" / "train" / ".img000005.jpg.abc.tmp"
+    stale.write_bytes(b"half")
+    os.utime(stale, (time.time() - 3600, time.time() - 3600))
     render_dataset(tmp_path / "cut", **kw)
     assert len(calls) == 3  # only the 6 - 3 unfinished images
     assert _all_files(tmp_path / "cut") == full

@@ -221,12 +221,13 @@ def _render_job(renderer, plan: Plan, job: Job) -> Label:
 
     uv = project_points(KEYPOINTS, q, r, camera)
     visible = keypoint_visibility(layers, q, r, camera)
+    box = mask_bbox(layers.mask)  # None when the spacecraft is wholly out of frame
     label = Label(
         job.filename,
         np.asarray(q, dtype=np.float64),
         np.asarray(r, dtype=np.float64),
         {
-            "bbox": mask_bbox(layers.mask),
+            **({"bbox": box} if box is not None else {}),
             "keypoints": uv.tolist(),
             "keypoints_visible": [bool(v) for v in visible],
             "mask": mask_file.relative_to(plan.root).as_posix(),
@@ -262,6 +263,28 @@ def _done(plan: Plan, job: Job) -> bool:
         and (paths.image_dir / job.filename).is_file()
         and (paths.mask_dir / f"{stem}.png").is_file()
     )
+
+
+def _remove_stale_temporaries(plan: Plan) -> None:
+    """Delete the temporary files a killed run left behind (``.NAME.XXXX.tmp``).
+
+    Only files older than a minute: another shard writing into the same folder
+    holds its temporaries for milliseconds, and those must stay."""
+    import time
+
+    cutoff = time.time() - 60.0
+    dirs = {plan.root / STATE_DIR / "parts" / split for split in plan.splits}
+    for split in plan.splits:
+        paths = split_paths(plan.root, plan.layout, split)
+        dirs |= {paths.image_dir, paths.mask_dir}
+    for d in dirs:
+        if d.is_dir():
+            for f in d.glob(".*.tmp"):
+                try:
+                    if f.stat().st_mtime < cutoff:
+                        f.unlink()
+                except FileNotFoundError:
+                    pass
 
 
 # -- merging ----------------------------------------------------------------------------
@@ -370,6 +393,7 @@ def render_dataset(
     _prepare(out, manifest, overwrite)
     atomic_write_text(out / CAMERA_FILE, json.dumps(plan.camera.to_json_dict(), indent=1) + "\n")
 
+    _remove_stale_temporaries(plan)
     todo = [j for j in shard_jobs(plan.jobs(), shard) if not _done(plan, j)]
     if todo:
         from tqdm import tqdm

@@ -305,7 +305,15 @@ class Renderer:
 
         self.camera = camera
         self.mesh = mesh or tango_mesh()
-        self.ctx = moderngl.create_standalone_context(backend="egl")
+        try:
+            self.ctx = moderngl.create_standalone_context(backend="egl")
+        except Exception as e:  # moderngl raises plain Exception when EGL is missing
+            from satpose.errors import SatposeError
+
+            raise SatposeError(
+                f"cannot create a headless OpenGL (EGL) context ({e}); install the system "
+                "packages libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri (scripts/bootstrap.sh does)"
+            ) from e
         self._pinhole, self._maps = self._plan(camera)
         w, h = self._pinhole.width, self._pinhole.height
         ctx = self.ctx
@@ -520,10 +528,13 @@ class Renderer:
         return RenderLayers(radiance=rad, coverage=cov, mask=mask, depth=depth, earth=earth)
 
     def render(
-        self, q: np.ndarray, r: np.ndarray, scene: SceneParams
+        self, q: np.ndarray, r: np.ndarray, scene: SceneParams | None = None
     ) -> tuple[np.ndarray, np.ndarray]:
-        """The final 8-bit grayscale image and the 8-bit mask (0 / 255) of a pose."""
+        """The final 8-bit grayscale image and the 8-bit mask (0 / 255) of a pose
+        (``scene`` defaults to a black sky with the sun behind the camera)."""
         from satpose.render.camera_effects import apply_camera_effects
+
+        scene = SceneParams() if scene is None else scene
 
         lay = self.layers(q, r, scene)
         return apply_camera_effects(lay, scene, self.camera), lay.mask
