@@ -63,6 +63,10 @@ def command(
     is re-queued after study.grace_period seconds without heartbeat; rerunning the command
     resumes an interrupted study.
     """
+    import warnings
+
+    # torch's deprecation notice, raised while gpytorch imports, says nothing to a user.
+    warnings.filterwarnings("ignore", message=".*torch.jit.script.*", category=FutureWarning)
     from satpose.tune import load_tune_config, run_study
     from satpose.tune.config import DEFAULT_CONFIG
 

@@ -36,8 +36,9 @@ def run_study(
 ) -> dict | None:
     """Run one worker until the study has ``trials`` finished trials (default: the
     config's), then fit the final GP and write ``out``/results.json, trials.csv and the
-    figures (unless ``report`` is False: then None is returned). ``storage`` defaults to ``sqlite:///out/study.db``; ``score_fn`` defaults to
-    the config's objective. Returns the results (best observed, stable optimum)."""
+    figures, and return the results (best observed, stable optimum); with ``report``
+    False, skip that and return None. ``storage`` defaults to ``sqlite:///out/study.db``,
+    ``score_fn`` to the config's objective."""
     from satpose.tune.objective import make_score_fn
     from satpose.tune.plots import finalise
     from satpose.tune.study import default_storage_url, open_study, run_worker

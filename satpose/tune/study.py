@@ -89,14 +89,11 @@ class HeartbeatJournalStorage(JournalStorage, BaseHeartbeat):
 def _with_installed_driver(url: str) -> str:
     """``postgresql://`` means psycopg (3) to SQLAlchemy 2.1; satpose's ``postgres`` extra
     installs psycopg2, so use it when psycopg is missing."""
-    import importlib.util
+    from importlib.util import find_spec
 
-    if (
-        url.startswith(("postgresql://", "postgres://"))
-        and importlib.util.find_spec("psycopg") is None
-    ):
-        if importlib.util.find_spec("psycopg2") is not None:
-            return "postgresql+psycopg2://" + url.split("://", 1)[1]
+    pg = url.startswith(("postgresql://", "postgres://"))
+    if pg and find_spec("psycopg") is None and find_spec("psycopg2") is not None:
+        return "postgresql+psycopg2://" + url.split("://", 1)[1]
     return url
 
 
