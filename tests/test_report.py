@@ -18,7 +18,13 @@ import pytest
 from satpose.data import Label, write_split
 from satpose.evaluation import figures as F
 from satpose.evaluation.predict import camera_to_dict
-from satpose.evaluation.report import PAPER_TABLE2, build_report, gallery_picks
+from satpose.evaluation.report import (
+    PAPER_TABLE2,
+    build_report,
+    find_study,
+    gallery_picks,
+    tuning_section,
+)
 from satpose.geometry import Camera, random_quaternions
 from satpose.geometry.quaternion import angle_between
 from satpose.tango import KEYPOINTS
@@ -159,9 +165,14 @@ def test_per_image_missing_column_is_a_one_line_error(tmp_path):
         F.PerImage.read(p)
 
 
-def test_report_has_table2_every_figure_and_markdown(tmp_path):
-    run = make_run(tmp_path)
-    files = build_report(run)
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    run = make_run(tmp_path_factory.mktemp("report"))
+    return run, build_report(run)
+
+
+def test_report_has_table2_every_figure_and_markdown(built):
+    run, files = built
     text = files.html.read_text()
     imgs = _images(text)
     assert set(imgs) == EXPECTED
@@ -214,13 +225,12 @@ window.addEventListener('load', function () {
 </script></body>"""
 
 
-def test_report_renders_in_headless_chromium(tmp_path):
+def test_report_renders_in_headless_chromium(built, tmp_path):
     browser = _chromium()
     if browser is None:
         pytest.skip("chromium not installed (scripts/bootstrap.sh test installs it)")
-    run = make_run(tmp_path)
-    files = build_report(run)
-    probe = files.html.with_name("probe.html")
+    _, files = built
+    probe = tmp_path / "probe.html"
     probe.write_text(files.html.read_text().replace("</body>", _CHECK_SCRIPT))
     profile = tmp_path / "profile"
     base = [browser, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
@@ -241,3 +251,18 @@ def test_report_renders_in_headless_chromium(tmp_path):
                    capture_output=True, timeout=120)  # fmt: skip
     img = cv2.imread(str(shot), cv2.IMREAD_GRAYSCALE)
     assert img is not None and img.std() > 5
+
+
+def test_a_trial_run_finds_its_study_and_shows_the_optimum(tmp_path):
+    study = tmp_path / "study"
+    run = study / "trials" / "0003"
+    run.mkdir(parents=True)
+    (study / "trials.csv").write_text("trial,state,optim.lr,score\n3,complete,0.001,0.25\n")
+    (study / "results.json").write_text(
+        json.dumps({"best_observed": {"trial": 3}, "stable_optimum": {"optim.lr": 0.0012}})
+    )
+    assert find_study(run) == study
+    assert find_study(tmp_path / "elsewhere") is None
+    sec = tuning_section(study, run)
+    assert "trial 0003" in sec.text and "0.0012" in sec.text
+    assert sec.table[0] == ("trial", "state", "optim.lr", "score")

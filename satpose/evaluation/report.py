@@ -350,18 +350,26 @@ def _read_csv(path: Path, max_rows: int) -> tuple[tuple[str, ...], list[tuple[st
     return header, body
 
 
-def tuning_section(study: Path) -> Section:
-    sec = Section(f"Tuning results ({study.name})")
+def tuning_section(study: Path, run: Path | None = None) -> Section:
+    """The study's trials table, best observed and GP stable optimum (results.json) and
+    its plots (history.png, posterior_*.png), as written by ``satpose tune``."""
+    sec = Section(f"Tuning results (study {study.name})")
+    texts = []
+    if run is not None and run.parent.name == "trials" and run.parent.parent == study:
+        texts.append(f"This run is trial {run.name} of the study.")
     res = study / "results.json"
     if res.is_file():
         r = read_json(res)
-        best = r.get("best_params") or r.get("best", {})
-        sec.text = "Best: " + json.dumps(best, sort_keys=True) if best else ""
-        for k in ("best_value", "predicted_optimum", "gp_optimum"):
-            if k in r:
-                sec.text += f"; {k}: {json.dumps(r[k])}"
+        if r.get("trials"):
+            texts.append(f"Trials: {json.dumps(r['trials'], sort_keys=True)}.")
+        for key, name in (("best_observed", "Best observed"),
+                          ("stable_optimum", "GP stable optimum"),
+                          ("best_params", "Best parameters")):  # fmt: skip
+            if r.get(key):
+                texts.append(f"{name}: {json.dumps(r[key], sort_keys=True, default=str)}.")
+    sec.text = " ".join(texts)
     if (study / "trials.csv").is_file():
-        sec.table = _read_csv(study / "trials.csv", max_rows=200)
+        sec.table = _read_csv(study / "trials.csv", max_rows=500)
     for p in [study / "history.png", *sorted(study.glob("posterior_*.png"))]:
         if p.is_file():
             sec.images.append((f"tune_{p.stem}", p.read_bytes(), p.name))
@@ -489,7 +497,7 @@ def build_report(
     st = find_study(run, Path(study) if study else None)
     if st is not None:
         say("tuning results")
-        sections.append(tuning_section(st))
+        sections.append(tuning_section(st, run))
 
     title = f"satpose report: {run.resolve().name}"
     now = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
