@@ -13,6 +13,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from satpose.data.labels import read_labels, write_labels
 from satpose.data.layout import Dataset
@@ -424,3 +426,32 @@ def test_pose_and_scene_distribution_is_speed_like():
     uv = project_points(KEYPOINTS, np.array(qs), np.array(rs), cam)
     outside = (uv[..., 0] < 0) | (uv[..., 0] > 1919) | (uv[..., 1] < 0) | (uv[..., 1] > 1199)
     assert 0.0 < outside.mean() < 0.01  # SPEED: 0.4 % of keypoints fall outside the image
+
+
+# -- properties ---------------------------------------------------------------------------
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 40), st.integers(1, 12))
+def test_shards_are_disjoint_and_cover_everything(n_jobs, n_shards):
+    from satpose.render.generate import Job, shard_jobs
+
+    jobs = [Job("train", i, f"img{i:06d}.jpg", "synthetic") for i in range(n_jobs)]
+    parts = [shard_jobs(jobs, (k, n_shards)) for k in range(1, n_shards + 1)]
+    flat = [j for p in parts for j in p]
+    assert sorted(flat, key=lambda j: j.index) == jobs
+    assert max(map(len, parts)) - min(map(len, parts)) <= 1  # balanced
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**31 - 1))
+def test_mask_bbox_encloses_exactly_the_mask_pixels(seed):
+    from satpose.render.generate import mask_bbox
+
+    rng = np.random.default_rng(seed)
+    mask = rng.random((int(rng.integers(1, 30)), int(rng.integers(1, 30)))) < rng.random() * 0.2
+    box = mask_bbox(mask)
+    if not mask.any():
+        assert box is None
+        return
+    rows, cols = np.nonzero(mask)
+    assert box == [cols.min() - 0.5, rows.min() - 0.5, cols.max() + 0.5, rows.max() + 0.5]
+    assert box[0] < box[2] and box[1] < box[3]
