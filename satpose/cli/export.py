@@ -12,11 +12,19 @@ def command(
     run: Path = typer.Argument(..., help="Trained run folder (from `satpose train`)."),
     onnx: Path = typer.Option(..., "--onnx", help="Output folder for the ONNX export."),
     opset: int = typer.Option(18, "--opset", help="ONNX opset version."),
+    exporter: str = typer.Option(
+        "dynamo",
+        "--exporter",
+        help="dynamo (torch.export-based, the default) or torchscript (deprecated by "
+        "PyTorch, about 4x faster to export).",
+    ),
     check: bool = typer.Option(
         True, "--check/--no-check", help="Compare ONNX Runtime with PyTorch on random inputs."
     ),
 ) -> None:
     """Export the detector and the pose network as ONNX for torch-free inference.
+
+    Exporting takes about a minute on 2 CPU cores.
 
     Writes OUT/detector.onnx, OUT/pose.onnx and OUT/satpose_export.json (camera, input
     sizes, crop and pose-decoding constants). Run it with `satpose predict OUT IMAGES...`
@@ -24,7 +32,7 @@ def command(
     """
     from satpose.evaluation.export import export_run
 
-    res = export_run(run, onnx, opset=opset, check=check)
+    res = export_run(run, onnx, opset=opset, exporter=exporter, check=check)
     for p in res.files:
         typer.echo(f"wrote {p}")
     if res.max_abs_diff is not None:
