@@ -42,11 +42,13 @@ def run_study(
     from satpose.tune.objective import make_score_fn
     from satpose.tune.plots import finalise
     from satpose.tune.study import default_storage_url, open_study, run_worker
+    from satpose.tune.study import progress as progress_of
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     n = cfg.study.trials if trials is None else trials
-    fn = score_fn if score_fn is not None else make_score_fn(cfg, data)
     study = open_study(cfg, study_name, storage or default_storage_url(out), seed)
-    run_worker(study, cfg, fn, out, n, show_progress=progress)
+    if progress_of(study.get_trials(deepcopy=False))[0] < n:  # work left: check inputs now
+        fn = score_fn if score_fn is not None else make_score_fn(cfg, data)
+        run_worker(study, cfg, fn, out, n, show_progress=progress)
     return finalise(study, cfg, out) if report else None
