@@ -29,7 +29,8 @@ SMALL = (160, 100)
 def pinhole_renderer():
     from satpose.render import Renderer
 
-    r = Renderer(Camera.speed().scaled(320, 200))
+    r = Renderer(Camera.speed(), (320, 200))
+    assert r.camera == Camera.speed().scaled(320, 200)
     yield r
     r.release()
 
@@ -75,7 +76,7 @@ def _body_only_renderer(camera: Camera):
 
     m = tango_mesh()
     keep = np.repeat(m.materials.reshape(-1, 3)[:, 0] == MLI, 3)
-    return Renderer(camera, Mesh(m.vertices[keep], m.normals[keep], m.materials[keep]))
+    return Renderer(camera, mesh=Mesh(m.vertices[keep], m.normals[keep], m.materials[keep]))
 
 
 def _silhouette_polygon(q, r, camera: Camera) -> np.ndarray:

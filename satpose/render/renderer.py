@@ -293,16 +293,20 @@ def _sun_frame(sun: np.ndarray) -> np.ndarray:
 
 
 class Renderer:
-    """Renders the Tango-like model through ``camera`` at the camera's size.
+    """Renders the Tango-like model through ``camera`` (scaled to ``size`` if given).
 
     One renderer holds one OpenGL context; make one per process (worker).
     ``render(q, r, scene)`` gives the final 8-bit image and mask; ``layers`` gives
     the linear layers before the camera effects.
     """
 
-    def __init__(self, camera: Camera, mesh: Mesh | None = None):
+    def __init__(
+        self, camera: Camera, size: tuple[int, int] | None = None, *, mesh: Mesh | None = None
+    ):
         import moderngl
 
+        if size is not None and tuple(size) != camera.size:
+            camera = camera.scaled(*size)
         self.camera = camera
         self.mesh = mesh or tango_mesh()
         try:
@@ -399,7 +403,7 @@ class Renderer:
         cy = -camera.fy * y0 + 2.0
         pw = int(np.ceil(camera.fx * (x1 - x0))) + 5
         ph = int(np.ceil(camera.fy * (y1 - y0))) + 5
-        pinhole = Camera(camera.fx, camera.fy, cx, cy, pw, ph)
+        pinhole = Camera(camera.fx, camera.fy, float(cx), float(cy), pw, ph)
         map_x = (camera.fx * xy[..., 0] + cx).astype(np.float32)
         map_y = (camera.fy * xy[..., 1] + cy).astype(np.float32)
         return pinhole, (map_x, map_y)
