@@ -47,9 +47,11 @@ def veiling_glare(shape: tuple[int, int], sun: np.ndarray, strength: float) -> n
     d = np.asarray(sun[:2], dtype=np.float64)
     d = d / (np.linalg.norm(d) + 1e-9)
     cx, cy = w / 2 + d[0] * 0.75 * w, h / 2 + d[1] * 0.75 * h
-    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
-    s2 = (0.45 * w) ** 2
-    return (strength * np.exp(-((xx - cx) ** 2 + (yy - cy) ** 2) / (2 * s2))).astype(np.float32)
+    s2 = 2 * (0.45 * w) ** 2
+    # the Gaussian is separable: an outer product instead of a full-image exp
+    gx = np.exp(-((np.arange(w) - cx) ** 2) / s2).astype(np.float32)
+    gy = np.exp(-((np.arange(h) - cy) ** 2) / s2).astype(np.float32)
+    return np.float32(strength) * np.outer(gy, gx)
 
 
 def apply_camera_effects(layers, scene: SceneParams, camera: Camera) -> np.ndarray:
@@ -82,8 +84,13 @@ def apply_camera_effects(layers, scene: SceneParams, camera: Camera) -> np.ndarr
     sigma = look.blur_sigma * scale
     if sigma >= 0.25:
         img = cv2.GaussianBlur(img, (0, 0), sigma)
-    img += rng.standard_normal(img.shape, dtype=np.float32) * np.float32(np.sqrt(look.noise_var))
-    return np.clip(np.rint(img * 255.0), 0, 255).astype(np.uint8)
+    noise = rng.standard_normal(img.shape, dtype=np.float32)
+    noise *= np.float32(np.sqrt(look.noise_var))
+    img += noise
+    img *= np.float32(255.0)
+    np.rint(img, out=img)
+    np.clip(img, 0, 255, out=img)
+    return img.astype(np.uint8)
 
 
 __all__ = ["add_stars", "apply_camera_effects", "veiling_glare"]
