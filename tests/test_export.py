@@ -108,13 +108,16 @@ def test_detector_helpers_match_the_torch_module():
 
 _NO_TORCH = """
 import sys
+# what the `onnx` extra does not install cannot be imported here
+for name in ("torch", "torchvision", "timm", "kornia", "skimage", "matplotlib", "onnxscript"):
+    sys.modules[name] = None
 from satpose.cli import main
-sys.argv = ["satpose", "predict", sys.argv[1], *sys.argv[3:], "--out", sys.argv[2]]
+sys.argv = ["satpose", "predict", sys.argv[1], *sys.argv[3:], "--out", sys.argv[2],
+            "--hist-match"]
 try:
     main()
 except SystemExit as e:
     assert e.code in (0, None), e.code
-assert "torch" not in sys.modules, "torch was imported"
 print("NO_TORCH_OK")
 """
 
@@ -135,7 +138,9 @@ def test_predict_on_an_export_runs_without_torch(exported, tmp_path):
     rows = (out.with_suffix(".csv")).read_text().strip().splitlines()
     assert [r.split(",")[0] for r in rows] == [p.name for p in paths]
     doc = json.loads(out.with_suffix(".json").read_text())
-    direct = OP.OnnxPredictor.load(onnx_dir).predict([cv2.imread(str(paths[0]), 0)])[0]
+    ort = OP.OnnxPredictor.load(onnx_dir)
+    ort.matcher = ort.train_matcher()
+    direct = ort.predict([cv2.imread(str(paths[0]), 0)])[0]
     # batch of 3 in the CLI vs batch of 1 here: the same up to float32 reassociation
     np.testing.assert_allclose(doc["predictions"][0]["r"], direct.r, atol=1e-4)
 
