@@ -247,12 +247,13 @@ void main() {
     // with a package): features from ~1000 km down to ~1 km on a 6371 km sphere.
     float land = smoothstep(0.50, 0.56, fbm(e * 2.5 + vec3(3.0), 6) + 0.08 * fbm(e * 90.0, 4));
     float big = fbm(e * 6.0 + vec3(11.0), 4);
-    float fine = fbm(e * 70.0 + vec3(5.0), 8);
-    float cloud_base = 0.55 * big + 0.45 * fine + 0.25 * big * fine;
+    float fine = fbm(e * 70.0 + vec3(5.0), 5);
+    float detail = fbm(e * 600.0 + vec3(2.0), 5);
+    float cloud_base = 0.5 * big + 0.3 * fine + 0.2 * detail + 0.2 * big * fine;
     float bands = 0.5 + 0.5 * sin(asin(clamp(e.z, -1.0, 1.0)) * 7.0 + 4.0 * big);
-    float cloud = smoothstep(0.40, 0.62, cloud_base + 0.10 * (bands - 0.5));
-    cloud *= 0.55 + 0.45 * fine;
-    float albedo = mix(mix(0.05, 0.15 + 0.1 * fine, land), 0.85, cloud);
+    float cloud = smoothstep(0.47, 0.58, cloud_base + 0.10 * (bands - 0.5));
+    cloud *= 0.45 + 0.55 * smoothstep(0.3, 0.7, 0.5 * fine + 0.5 * detail);
+    float albedo = mix(mix(0.04, 0.13 + 0.1 * fine, land), 0.9, cloud);
     float mu = dot(p, sun);
     float day = smoothstep(-0.02, 0.12, mu) * (0.25 + 0.75 * clamp(mu, 0.0, 1.0));
     // Limb haze: the atmosphere brightens and flattens the disc near the horizon.
