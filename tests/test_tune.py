@@ -33,12 +33,16 @@ MIXED_SPACE = {
 }
 
 
+# Fewer acquisition restarts than the default, to keep these tests quick.
+FAST_UCB = {"n_startup_trials": 4, "num_restarts": 4, "raw_samples": 128}
+
+
 def _cfg(space: dict, target: str = "satpose.tune.synthetic:quadratic", **study) -> TuneConfig:
     return TuneConfig.model_validate(
         {
             "space": space,
             "objective": {"kind": "python", "target": target},
-            "sampler": {"name": "gp-ucb", "seed": 0, "options": {"n_startup_trials": 4}},
+            "sampler": {"name": "gp-ucb", "seed": 0, "options": FAST_UCB},
             "study": {"heartbeat_interval": 1, "grace_period": 3, **study},
         }
     )
@@ -78,7 +82,7 @@ def test_proposals_respect_bounds_log_scale_and_steps(monkeypatch) -> None:
     real_fit = sampler_mod.fit_gp
     monkeypatch.setattr(sampler_mod, "fit_gp", lambda x, y: fits.append(x.shape) or real_fit(x, y))
     cfg = _cfg(MIXED_SPACE)
-    study = optuna.create_study(sampler=make_sampler("gp-ucb", seed=0, n_startup_trials=4))
+    study = optuna.create_study(sampler=make_sampler("gp-ucb", seed=0, **FAST_UCB))
     from satpose.tune.space import suggest
 
     def objective(trial: optuna.Trial) -> float:
