@@ -68,6 +68,37 @@ def run_one(fn: str, method: str, seed: int, evals: int, beta: float) -> dict:
     }
 
 
+def time_suggestions(fn: str, n_observed: int, repeats: int) -> dict[str, float]:
+    """Median seconds of one proposal per method with the same ``n_observed`` finished
+    trials, methods interleaved so that they share the machine's load."""
+    import optuna
+
+    from satpose.tune import synthetic
+    from satpose.tune.sampler import make_sampler
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    bounds = synthetic.bounds(fn)
+    dists = {f"x{i}": optuna.distributions.FloatDistribution(*b) for i, b in enumerate(bounds)}
+    rng = np.random.default_rng(0)
+    history = []
+    for _ in range(n_observed):
+        p = {k: float(d.low + (d.high - d.low) * rng.random()) for k, d in dists.items()}
+        history.append(
+            optuna.create_trial(params=p, distributions=dists, value=synthetic.evaluate(fn, p))
+        )
+    times: dict[str, list[float]] = {m: [] for m in METHODS}
+    for r in range(repeats):
+        for method in METHODS:
+            study = optuna.create_study(sampler=make_sampler(method, seed=r))
+            study.add_trials(history)
+            t0 = time.perf_counter()
+            trial = study.ask()
+            for k, d in dists.items():
+                trial.suggest_float(k, d.low, d.high)
+            times[method].append(time.perf_counter() - t0)
+    return {m: float(np.median(v)) for m, v in times.items()}
+
+
 def _write_json(path: Path, obj: dict) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
@@ -104,6 +135,12 @@ def main() -> None:
     )
     ap.add_argument("--beta", type=float, default=None, help="gp-ucb beta (default: the sampler's)")
     ap.add_argument("--out", type=Path, default=Path("runs/bench_tune"))
+    ap.add_argument(
+        "--timing",
+        type=int,
+        metavar="N",
+        help="only time proposals after N finished trials, methods interleaved",
+    )
     args = ap.parse_args()
 
     import torch
@@ -112,6 +149,12 @@ def main() -> None:
 
     torch.set_num_threads(1)
     beta = DEFAULT_BETA if args.beta is None else args.beta
+    if args.timing:
+        for fn in args.functions.split(","):
+            t = time_suggestions(fn, args.timing, repeats=5)
+            print(f"{fn}, {args.timing} finished trials: seconds per proposal (median of 5)")
+            print("  " + "  ".join(f"{m} {v:.3f}" for m, v in t.items()))
+        return
     summary = {"beta": beta, "functions": {}}
     for fn in args.functions.split(","):
         evals = args.evals or BUDGETS[fn]
