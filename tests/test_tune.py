@@ -248,3 +248,27 @@ def test_study_outputs_failures_and_log_score(tmp_path) -> None:
     study = optuna.load_study(study_name="s", storage=f"sqlite:///{tmp_path / 'study.db'}")
     assert len(study.trials) == 12
     assert [(t.number, t.state, t.params) for t in study.trials[:9]] == before
+
+
+def test_cli_errors_and_report_only(tmp_path) -> None:
+    """Bad input is a SatposeError naming the file; --trials 0 on an empty study needs no
+    dataset and reports that nothing has finished."""
+    from typer.testing import CliRunner
+
+    from satpose.cli import app
+
+    runner = CliRunner()
+    res = runner.invoke(app, ["tune", str(tmp_path / "missing.yaml"), "--study", "s"])
+    assert isinstance(res.exception, SatposeError) and "missing.yaml" in str(res.exception)
+    out = tmp_path / "study"
+    res = runner.invoke(app, ["tune", "default", "--study", "s", "--out", str(out)])
+    assert isinstance(res.exception, SatposeError) and "no dataset" in str(res.exception)
+    res = runner.invoke(
+        app, ["tune", "default", "--study", "s", "--out", str(out), "--trials", "0"]
+    )
+    assert res.exit_code == 0 and "no finished trials" in res.output
+    assert json.loads((out / "results.json").read_text())["best_observed"] is None
+    res = runner.invoke(
+        app, ["tune", "default", "--study", "s", "--out", str(out), "--storage", "nowhere"]
+    )
+    assert isinstance(res.exception, SatposeError) and "nowhere" in str(res.exception)
