@@ -211,6 +211,15 @@ def test_end_to_end_run_folder(tiny_data, tmp_path):
         train(tiny_data, run, tiny_config(), progress=False)
     with pytest.raises(SatposeError, match="different config"):
         train(tiny_data, run, tiny_config(seed=3), progress=False)
+    (run / "eval").mkdir()
+    again = train(tiny_data, run, tiny_config(seed=3), overwrite=True, progress=False)
+    assert again.finished and len(again.history) == 2 and not (run / "eval").exists()
+    assert load_config(run / "config.yaml").seed == 3
+    other = tmp_path / "not_a_run"
+    other.mkdir()
+    (other / "notes.txt").write_text("mine")
+    with pytest.raises(SatposeError, match="not a satpose run"):
+        train(tiny_data, other, tiny_config(), overwrite=True, progress=False)
 
 
 def test_exact_resume(tiny_data, tmp_path):
@@ -346,13 +355,17 @@ def test_schedule_fit_to_minutes(monkeypatch):
     assert f(1000) == pytest.approx(0.01)
     f.refit(200)
     assert f.warmup == 50 and f(200) == pytest.approx(0.01) and f(125) == pytest.approx(0.505)
-    # 1 s per step, 60 s budget, 12 % reserve: ends at about 60 * 0.88 = 52 s of steps
-    clock = iter([100.0, 112.0])
-    monkeypatch.setattr(loop.time, "monotonic", lambda: next(clock))
-    fitted, calib, end = loop._fit_schedule(3, None, 100.0, 1.0, 1000, DistInfo())
-    assert not fitted and calib == (3, 100.0)
-    fitted, calib, end = loop._fit_schedule(15, calib, 100.0, 1.0, 1000, DistInfo())
-    assert fitted and end == 15 + int(60 * 0.88 - 12)
+    # 1 s per step, 60 s budget less 5 %, 15 s spent, validations of 2 s every 20 steps
+    fit = loop.BudgetFitter(1.0, 100.0, 1000, n_batches=20)
+    for step in range(1, 16):
+        fit.add_step(1.0, step)
+    fit.add_validation(2.0)
+    assert fit.due() and fit.timed == 12
+    monkeypatch.setattr(loop.time, "monotonic", lambda: 115.0)
+    left = 57.0 - 15.0  # 42 steps' worth, 3 validations (ends near step 57)
+    assert fit.end_step(15, DistInfo()) == 15 + int(left - 3 * 2.0)
+    fit.add_step(1.0, 16)
+    assert not fit.due()
 
 
 def test_paper_preset_runs_on_cpu(tiny_data, tmp_path):

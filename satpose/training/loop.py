@@ -215,10 +215,11 @@ def prepare_run_dir(out: Path, cfg: TrainConfig, *, resume: bool, overwrite: boo
     cfg_file = out / "config.yaml"
     if not out.exists() or not any(out.iterdir()):
         return False
-    if overwrite:
-        return False
     if not cfg_file.is_file():
         raise SatposeError(f"{out}: folder exists and is not a satpose run (use another --out)")
+    if overwrite:
+        clear_run(out)
+        return False
     if not resume:
         raise SatposeError(f"{out}: a run already exists here (use --resume or --overwrite)")
     old = load_config(cfg_file)
@@ -232,6 +233,30 @@ def prepare_run_dir(out: Path, cfg: TrainConfig, *, resume: bool, overwrite: boo
     if state.get("finished"):
         raise SatposeError(f"{out}: this run has finished (use --overwrite to train it again)")
     return True
+
+
+#: What a run writes (and ``--overwrite`` removes); nothing else in the folder is touched.
+RUN_OUTPUTS = (
+    CKPT_NAME,
+    "pose.safetensors",
+    "detector.safetensors",
+    "history.csv",
+    "train_histogram.json",
+    "tb",
+    "eval",
+)
+
+
+def clear_run(out: Path) -> None:
+    """Remove a previous run's outputs from ``out`` (``--overwrite``)."""
+    import shutil
+
+    for name in RUN_OUTPUTS:
+        p = Path(out) / name
+        if p.is_dir():
+            shutil.rmtree(p)
+        elif p.exists():
+            p.unlink()
 
 
 def write_history(path: Path, history: list[dict[str, Any]]) -> None:
@@ -515,7 +540,10 @@ def train_run(
         nonlocal best_score, best_epoch
         sync_buffers(pose_m, info)  # BatchNorm statistics: rank 0's everywhere
         sync_buffers(det_m, info)
+        t_val = time.monotonic()
         summ, _ = validate(det_m, pose_m, val_labels, val_split, camera, cfg, device)
+        if fitter is not None:
+            fitter.add_validation(time.monotonic() - t_val)
         score = summ["speed_score"]
         if score is not None and math.isfinite(score) and score < best_score:
             best_score, best_epoch = float(score), ep
@@ -552,7 +580,9 @@ def train_run(
 
     stopped_by = ""
     done = False
-    calib_from: tuple[int, float] | None = None
+    fitter = None
+    if cfg.runtime.fit_to_minutes and minutes is not None:
+        fitter = BudgetFitter(minutes, t_start, total_steps, n_batches)
     lr_factor = sched.lr_lambdas[0]
     last_row: dict[str, Any] = history[-1] if history else {}
     try:
@@ -582,6 +612,7 @@ def train_run(
                 leave=False,
                 dynamic_ncols=True,
             )
+            t_prev = time.monotonic()
             for batch in bar:
                 # the forward pass updates BatchNorm statistics; a skipped batch must not
                 saved_buffers = [b.detach().clone() for b in buffers]
@@ -633,13 +664,15 @@ def train_run(
                 time_up = minutes is not None and time.monotonic() - t_start > 60.0 * minutes
                 time_up = broadcast_flag(time_up, info)
                 max_up = cfg.runtime.max_steps is not None and step >= cfg.runtime.max_steps
-                if cfg.runtime.fit_to_minutes and minutes is not None and not fitted:
-                    fitted, calib_from, new_end = _fit_schedule(
-                        step, calib_from, t_start, minutes, end_step, info
-                    )
-                    if fitted:
-                        end_step = new_end
-                        lr_factor.refit(end_step)
+                if fitter is not None:
+                    now = time.monotonic()
+                    fitter.add_step(now - t_prev, step)
+                    t_prev = now
+                    if fitter.due():
+                        new_end = fitter.end_step(step, info)
+                        if new_end != end_step:
+                            end_step, fitted = new_end, True
+                            lr_factor.refit(end_step)
                 if step >= end_step:
                     done = True
                     break
@@ -688,28 +721,40 @@ def train_run(
     )
 
 
-#: Steps timed before the schedule is fitted to the time budget (after 3 warm-up steps).
-FIT_CALIB_STEPS = (3, 15)
-#: Share of the time budget kept for validation, the final checkpoint and slack.
-FIT_RESERVE = 0.12
+class BudgetFitter:
+    """``runtime.fit_to_minutes``: the step at which the schedule must end for the run to
+    finish within ``minutes``, re-estimated every ``every`` steps from the measured time
+    per training step and of the last validation. Rank 0 decides for every rank."""
 
+    def __init__(self, minutes: float, t_start: float, max_end: int, n_batches: int) -> None:
+        self.budget = 60.0 * minutes * (1.0 - self.RESERVE)
+        self.t_start, self.max_end, self.n_batches = t_start, max_end, n_batches
+        self.train_s, self.timed, self.val_s = 0.0, 0, 0.0
 
-def _fit_schedule(step, calib_from, t_start, minutes, end_step, info):
-    """``runtime.fit_to_minutes``: after timing a few steps, the step at which the
-    schedule must end to finish within ``minutes``. Rank 0 decides; every rank
-    gets the same value. Returns ``(fitted, calib_from, new_end_step)``."""
-    now = time.monotonic()
-    lo, hi = FIT_CALIB_STEPS
-    if calib_from is None:
-        return False, ((step, now) if step >= lo else None), end_step
-    s0, t0 = calib_from
-    if step - s0 < hi - lo:
-        return False, calib_from, end_step
-    per_step = (now - t0) / (step - s0)
-    left = 60.0 * minutes * (1.0 - FIT_RESERVE) - (now - t_start)
-    new_end = min(end_step, step + max(1, int(left / max(per_step, 1e-6))))
-    t = all_reduce_sum(torch.tensor([float(new_end) if info.is_main else 0.0]), info)
-    return True, calib_from, int(t.item())
+    RESERVE = 0.05  # of the budget, for the final checkpoint and slack
+    WARM = 3  # first steps not timed (worker start-up, allocations)
+    FIRST, EVERY = 12, 25  # first fit after 12 timed steps, then every 25 steps
+
+    def add_step(self, seconds: float, step: int) -> None:
+        if step > self.WARM:
+            self.train_s += seconds
+            self.timed += 1
+
+    def add_validation(self, seconds: float) -> None:
+        self.val_s = seconds
+
+    def due(self) -> bool:
+        return self.timed >= self.FIRST and (self.timed - self.FIRST) % self.EVERY == 0
+
+    def end_step(self, step: int, info: DistInfo) -> int:
+        per = self.train_s / max(1, self.timed)
+        left = self.budget - (time.monotonic() - self.t_start)
+        guess = step + left / per
+        n_val = int(guess // self.n_batches) - step // self.n_batches + 1
+        left -= n_val * self.val_s
+        new = int(min(self.max_end, max(step + 1, step + left / per)))
+        t = all_reduce_sum(torch.tensor([float(new) if info.is_main else 0.0]), info)
+        return int(t.item())
 
 
 def build_train_histogram(paths: list[Path], read) -> dict:

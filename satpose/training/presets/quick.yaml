@@ -1,5 +1,5 @@
 # CPU preset: learns in at most 15 minutes on 2 cores at low resolution.
-# Small crops (128 px) and detector input (80 x 128) keep a step cheap. Backbones:
+# Small crops (96 px) and detector input (80 x 128) keep a step cheap. Backbones:
 # timm's tinynet_e, the smallest of the EfficientNet family (MBConv + squeeze-
 # excitation, scaled down), about 4x cheaper than EfficientNet-B0 at this size;
 # the dual-channel transformer is the paper's, narrowed (d_model 64, one encoder
@@ -18,13 +18,13 @@ data:
     blur_sigma: 1.0
     noise_var: 0.0022
     blur_noise_p: 0.5
-    photometric_p: 0.3
-    rotate_p: 0.5
+    photometric_p: 0.0  # a 15-minute run is far from over-fitting: fit first
+    rotate_p: 0.0
     max_rotate_deg: 180.0
 model:
   pose:
     backbone: tinynet_e
-    input_size: [128, 128]
+    input_size: [96, 96]
     level_t: 3
     level_r: 4
     d_model: 64
@@ -41,7 +41,7 @@ model:
     input_size: [80, 128]
     channels: 32
 optim:
-  lr: 1.5e-3
+  lr: 2.0e-3
   weight_decay: 1.0e-4
   schedule: cosine
   warmup_fraction: 0.03
