@@ -19,6 +19,13 @@ def pytest_configure(config) -> None:  # noqa: ARG001
         return
     torch.set_num_threads(1)
     torch.set_num_interop_threads(1)
+    # Load triton (through torch._dynamo, which torchvision and timm import) before
+    # any test creates an OpenGL context: importing it after Mesa's llvmpipe is
+    # loaded in the same process crashes with a segmentation fault.
+    try:
+        import torch._dynamo  # noqa: F401
+    except ImportError:
+        pass
 
 
 # -- Synthetic datasets (satpose render), built once per test session ----------------------

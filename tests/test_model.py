@@ -122,18 +122,18 @@ def test_detector_returns_valid_boxes_and_learns() -> None:
     for i, b in enumerate(gt):
         x0, y0, x1, y1 = (b * torch.tensor([96, 64, 96, 64])).long().tolist()
         x[i, 0, y0:y1, x0:x1] = 0.8
-    box = det(x)
+    box = det(x).detach()
     assert box.shape == (4, 4)
     assert bool((box[:, 0] <= box[:, 2]).all()) and bool((box[:, 1] <= box[:, 3]).all())
     assert float(box.min()) >= 0.0 and float(box.max()) <= 1.0
     opt = torch.optim.AdamW(det.parameters(), lr=3e-3)
-    first = float(detector_loss(det(x), gt))
+    first = detector_loss(det(x), gt).item()
     for _ in range(30):
         loss = detector_loss(det(x), gt)
         opt.zero_grad()
         loss.backward()
         opt.step()
-    assert float(loss) < 0.5 * first
+    assert loss.item() < 0.5 * first
 
 
 def test_box_normalisation_round_trip_and_detector_input() -> None:
