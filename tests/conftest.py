@@ -22,10 +22,7 @@ def pytest_configure(config) -> None:  # noqa: ARG001
     # Load triton (through torch._dynamo, which torchvision and timm import) before
     # any test creates an OpenGL context: importing it after Mesa's llvmpipe is
     # loaded in the same process crashes with a segmentation fault.
-    try:
-        import torch._dynamo  # noqa: F401
-    except ImportError:
-        pass
+    import torch._dynamo  # noqa: F401
 
 
 # -- Synthetic datasets (satpose render), built once per test session ----------------------
