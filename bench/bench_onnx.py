@@ -79,6 +79,7 @@ def main() -> None:
     ap.add_argument("--warmup", type=int, default=5)
     ap.add_argument("--repeat", type=int, default=40)
     ap.add_argument("--exporter", default="dynamo", choices=["dynamo", "torchscript"])
+    ap.add_argument("--keep", type=Path, help="write the export here (reused when present)")
     args = ap.parse_args()
 
     import torch
@@ -91,17 +92,19 @@ def main() -> None:
     torch.set_num_interop_threads(1)
     with tempfile.TemporaryDirectory() as tmp:
         run = args.run or untrained_run(Path(tmp) / "run", args.preset)
-        t0 = time.perf_counter()
-        res = export_run(run, Path(tmp) / "onnx", exporter=args.exporter)
-        print(f"export ({res.exporter}): {time.perf_counter() - t0:.1f} s, "
-              f"max |ORT - torch| on network outputs {res.max_abs_diff:.1e}")  # fmt: skip
+        onnx_dir = args.keep or Path(tmp) / "onnx"
+        if not (onnx_dir / "satpose_export.json").is_file():
+            t0 = time.perf_counter()
+            res = export_run(run, onnx_dir, exporter=args.exporter)
+            print(f"export ({res.exporter}): {time.perf_counter() - t0:.1f} s, "
+                  f"max |ORT - torch| on network outputs {res.max_abs_diff:.1e}")  # fmt: skip
         images = (
             [read_gray(p) for p in list_images([args.images])[:20]]
             if args.images
             else make_images(10)
         )
         eager = Predictor.from_run(run)
-        ort = OnnxPredictor.load(Path(tmp) / "onnx", threads=args.threads)
+        ort = OnnxPredictor.load(onnx_dir, threads=args.threads)
         h, w = images[0].shape
         print(f"images {w}x{h}, batch 1, {args.threads} threads, {args.repeat} timed runs "
               f"after {args.warmup} warm-up; torch {torch.__version__}")  # fmt: skip

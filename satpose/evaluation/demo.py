@@ -20,7 +20,7 @@ from satpose.errors import SatposeError
 
 STATE_FILE = "demo.json"
 TOTAL_MINUTES = 20.0
-RESERVE_MINUTES = 2.5  # evaluation + report after training
+RESERVE_MINUTES = 1.5  # evaluation + report after training (about 15 s), and a margin
 
 
 @dataclass(frozen=True)
@@ -35,7 +35,7 @@ class DemoSize:
     overrides: dict = field(default_factory=dict)
 
 
-FULL = DemoSize("full", n_train=1000, n_test=100, size=(640, 400), max_train_minutes=12.0)
+FULL = DemoSize("full", n_train=1000, n_test=100, size=(640, 400), max_train_minutes=15.0)
 #: Seconds, for the tests: tiny networks, a few steps.
 TINY = DemoSize(
     "tiny",
