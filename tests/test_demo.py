@@ -30,6 +30,7 @@ def test_tiny_demo_runs_end_to_end_and_resumes(tmp_path):
         metrics["table2"]["mean_rot_deg"], abs=1e-4
     )
     assert f"report: {res.report}" in text
+    assert (out / "contact_sheet.png").stat().st_size > 0
     html = res.report.read_text()
     assert "Table II" in html and "gallery_worst" in html
     state = json.loads((out / STATE_FILE).read_text())

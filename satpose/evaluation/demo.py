@@ -112,6 +112,24 @@ def _render_in_child(data: Path, size: DemoSize, workers: int, progress: bool) -
         raise SatposeError(f"{data}: rendering failed (exit code {proc.exitcode}); rerun to resume")
 
 
+def _write_contact_sheet(data: Path, path: Path) -> None:
+    """The first 12 training images, tiled, as a PNG (written atomically)."""
+    import os
+    import tempfile
+
+    import cv2
+
+    from satpose.render.contact_sheet import contact_sheet
+
+    ok, png = cv2.imencode(".png", contact_sheet(data, "train", n=12, cols=4, width=320))
+    if not ok:
+        return
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    with os.fdopen(fd, "wb") as f:
+        f.write(png.tobytes())
+    os.replace(tmp, path)
+
+
 def run_demo(
     out: str | Path, *, tiny: bool = False, echo: Callable[[str], None] = print
 ) -> DemoResult:
@@ -147,6 +165,10 @@ def run_demo(
         mark("render")
     else:
         echo(f"[1/4] dataset already rendered in {data}")
+
+    sheet = out / "contact_sheet.png"
+    if not sheet.is_file():
+        _write_contact_sheet(data, sheet)
 
     if "train" not in done:
         from satpose.training.api import train
@@ -189,5 +211,6 @@ def run_demo(
     echo(f"Table II on {metrics.get('n', size.n_test)} synthetic test images ({w}x{h}):")
     echo(table2_text(metrics))
     echo(f"report: {html}")
+    echo(f"contact sheet of the training images: {sheet}")
     echo(f"done in {seconds / 60:.1f} min (this invocation)")
     return DemoResult(metrics, html, seconds)
