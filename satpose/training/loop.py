@@ -414,7 +414,8 @@ def train_run(
 
     detector = create_detector(cfg.model.detector).to(device)
     pose_net = create_pose_net(cfg.model.pose).to(device)
-    params = list(pose_net.parameters()) + list(detector.parameters())
+    pose_params, det_params = list(pose_net.parameters()), list(detector.parameters())
+    params = pose_params + det_params
     buffers = [*pose_net.buffers(), *detector.buffers()]
     optimizer = make_optimizer(params, cfg)
     o = cfg.optim
@@ -624,7 +625,12 @@ def train_run(
                     optimizer.zero_grad(set_to_none=True)
                     scaler.scale(loss).backward()
                     scaler.unscale_(optimizer)
-                    gnorm = torch.nn.utils.clip_grad_norm_(params, o.grad_clip or float("inf"))
+                    # each network clipped on its own: the detector's larger gradients
+                    # must not scale down the pose network's
+                    clip = o.grad_clip or float("inf")
+                    gnorm = sum(
+                        torch.nn.utils.clip_grad_norm_(g, clip) for g in (pose_params, det_params)
+                    )
                     if not use_amp:  # with AMP the scaler skips inf/NaN gradients itself
                         g_bad = torch.tensor([0.0 if torch.isfinite(gnorm).item() else 1.0])
                         bad = all_reduce_sum(g_bad, info)

@@ -41,7 +41,7 @@ model:
     input_size: [80, 128]
     channels: 32
 optim:
-  lr: 2.0e-3
+  lr: 5.0e-4
   weight_decay: 1.0e-4
   schedule: cosine
   warmup_fraction: 0.03
