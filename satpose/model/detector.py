@@ -95,6 +95,7 @@ class BoxDetector(nn.Module):
         )
         y = self.tower(y)
         b, _, h, w = y.shape
+        self._grid = (h, w)
         logits = self.score(y).flatten(1).float()
         d = F.softplus(self.ltrb(y).float()).flatten(2).transpose(1, 2)  # (B, hw, 4)
         gy, gx = torch.meshgrid(
@@ -106,11 +107,15 @@ class BoxDetector(nn.Module):
         boxes = torch.stack([cx - d[..., 0], cy - d[..., 1], cx + d[..., 2], cy + d[..., 3]], -1)
         return logits, boxes
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, return_logits: bool = False):
+        """The box ``(B, 4)``; with ``return_logits`` also the per-cell score logits
+        ``(B, h, w)`` (for :func:`satpose.training.losses.detector_centre_loss`)."""
         logits, boxes = self.dense(x)
         w = torch.softmax(logits, dim=1)
-        box = (w[..., None] * boxes).sum(1)
-        return box.clamp(0.0, 1.0)
+        box = (w[..., None] * boxes).sum(1).clamp(0.0, 1.0)
+        if return_logits:
+            return box, logits.reshape(x.shape[0], *self._grid)
+        return box
 
 
 @register_model("detector")

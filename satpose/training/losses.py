@@ -58,6 +58,20 @@ def detector_loss(
     return giou_weight * giou + l1_weight * F.l1_loss(p, g)
 
 
+def detector_centre_loss(logits: torch.Tensor, box_gt: torch.Tensor) -> torch.Tensor:
+    """Auxiliary detector loss: cross-entropy of the per-cell scores ``(B, h, w)``
+    against the cell holding the true box centre (normalised boxes ``(B, 4)``).
+
+    It teaches the soft vote where to look (CenterNet-style), so the output box
+    quickly becomes the centre cell's local prediction.
+    """
+    b, h, w = logits.shape
+    c = 0.5 * (box_gt[:, :2] + box_gt[:, 2:]).float()
+    col = (c[:, 0] * w).floor().clamp(0, w - 1).long()
+    row = (c[:, 1] * h).floor().clamp(0, h - 1).long()
+    return F.cross_entropy(logits.reshape(b, h * w).float(), row * w + col)
+
+
 def pose_loss(
     pred: Mapping[str, torch.Tensor],
     target: Mapping[str, torch.Tensor],
