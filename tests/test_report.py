@@ -142,6 +142,11 @@ def test_bin_by_distance_hand_computed():
     assert F.bin_by_distance(d, v, n_bins=3).count.tolist() == [3, 2]
 
 
+def test_log_band_floor_is_below_the_smallest_shown_value():
+    assert F._positive_floor(np.array([0.0, 0.2, np.nan]), np.array([0.5])) == 0.1
+    assert F._positive_floor(np.array([0.0])) == 1e-12
+
+
 def test_gallery_picks_best_median_worst():
     s = np.array([0.5, np.nan, 0.1, 0.9, 0.3])
     assert gallery_picks(s) == [("best", 2), ("median", 4), ("worst", 3)]

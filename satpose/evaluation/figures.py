@@ -253,8 +253,11 @@ def fig_attitude_error(t: PerImage, max_samples: int = 150) -> Figure:
 
 
 def _positive_floor(*arrays: np.ndarray) -> float:
-    vals = np.concatenate([a[np.isfinite(a) & (a > 0)] for a in arrays] + [np.array([1e-12])])
-    return float(vals.min())
+    """Where a log-scale band is cut off below: half the smallest positive value shown
+    (a mean - sigma at or below zero cannot be drawn on a log axis)."""
+    vals = np.concatenate([np.ravel(a) for a in arrays])
+    vals = vals[np.isfinite(vals) & (vals > 0)]
+    return 0.5 * float(vals.min()) if vals.size else 1e-12
 
 
 def _band_plot(ax, b: Binned, colour: str, label: str, log: bool) -> None:
