@@ -16,6 +16,7 @@ app = typer.Typer(
     help="Monocular spacecraft pose estimation on SPEED / SPEED+ style data.",
     no_args_is_help=True,
     pretty_exceptions_enable=False,
+    rich_markup_mode="markdown",
     add_completion=False,
     context_settings={"help_option_names": ["-h", "--help"]},
 )

@@ -26,7 +26,7 @@ def command(
         ),
     ] = False,
     out: Annotated[
-        Path | None, typer.Option(help="Output folder (default RUN/eval/<split>/).")
+        Path | None, typer.Option(help="Output folder (default RUN/eval/SPLIT/).")
     ] = None,
     device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
     batch_size: Annotated[int, typer.Option(min=1)] = 16,

@@ -23,7 +23,7 @@ def command(
 ) -> None:
     """Write the run's report: Table II, the paper's figures, overlays, curves, tuning.
 
-    Reads RUN/eval/<split>/per_image.csv and metrics.json and writes
+    Reads RUN/eval/SPLIT/per_image.csv and metrics.json and writes
     RUN/report/report.html (one self-contained file that opens offline) and report.md
     with figures/*.png.
     """

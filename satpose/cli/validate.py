@@ -25,7 +25,7 @@ class LayoutName(StrEnum):
 def command(
     path: Path | None = typer.Argument(
         None,
-        help="Dataset root (SPEED: train.json + images/; SPEED+: camera.json + <domain>/).",
+        help="Dataset root (SPEED: train.json + images/; SPEED+: camera.json + DOMAIN/).",
         show_default=False,
         metavar="PATH",
     ),
