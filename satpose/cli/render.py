@@ -11,11 +11,11 @@ import typer
 from satpose.errors import SatposeError
 
 
-def _pair(text: str, sep: str, what: str) -> tuple[int, int]:
+def _pair(text: str, sep: str, what: str, example: str) -> tuple[int, int]:
     try:
         a, b = (int(v) for v in text.lower().split(sep))
     except ValueError as e:
-        raise SatposeError(f"{what} {text!r}: expected two integers like 1{sep}4") from e
+        raise SatposeError(f"{what} {text!r}: expected two integers like {example}") from e
     return a, b
 
 
@@ -69,7 +69,7 @@ def command(
     """
     from satpose.render import render_dataset
 
-    w, h = _pair(size, "x", "--size")
+    w, h = _pair(size, "x", "--size", "1920x1200")
     if workers < 0:
         raise SatposeError(f"--workers {workers}: must be 0 (all cores) or more")
     n_workers = workers or (os.cpu_count() or 1)
@@ -84,7 +84,7 @@ def command(
         size=(w, h),
         seed=seed,
         workers=n_workers,
-        shard=_pair(shard, "/", "--shard") if shard else None,
+        shard=_pair(shard, "/", "--shard", "1/4") if shard else None,
         poses=poses,
         overwrite=overwrite,
         progress=progress,
