@@ -35,7 +35,7 @@ class DemoSize:
     overrides: dict = field(default_factory=dict)
 
 
-FULL = DemoSize("full", n_train=1000, n_test=100, size=(640, 400), max_train_minutes=15.0)
+FULL = DemoSize("full", n_train=2000, n_test=100, size=(640, 400), max_train_minutes=15.0)
 #: Seconds, for the tests: tiny networks, a few steps.
 TINY = DemoSize(
     "tiny",
