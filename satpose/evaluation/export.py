@@ -163,6 +163,8 @@ def export_run(
             "input": "image (B, 1, h, w) float32 in [0, 1]: the whole image, area-resized",
             "input_size": list(det_size),
             "output": "box (B, 4): x_min, y_min, x_max, y_max normalised, x_n = (u + 0.5) / W",
+            "refine_passes": int(cfg.model.detector.refine_passes),
+            "refine_scale": float(cfg.model.detector.refine_scale),
         },
         "pose": {
             "file": files[1].name,

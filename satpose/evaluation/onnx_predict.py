@@ -7,7 +7,10 @@ The export folder (``satpose export RUN --onnx OUT``) holds::
     OUT/satpose_export.json   camera, input sizes, crop scale, pose parameterisation
     OUT/train_histogram.json  the training images' histogram (for --hist-match), if any
 
-Two networks rather than one graph: between them the crop is cut from the full-size
+Two networks rather than one graph: the detector's refinement passes
+(``refine_passes`` in the JSON) run it again on full-resolution windows about its
+box (:func:`satpose.evaluation.predict.detect_boxes`, torch-free, shared with the
+PyTorch path), and between the networks the crop is cut from the full-size
 image about the detected box, with the same numpy / OpenCV functions as the PyTorch
 path (:mod:`satpose.data.preprocess`), and the network outputs are decoded with
 :mod:`satpose.model.pose_param`. This module mirrors
@@ -65,6 +68,8 @@ class ExportInfo:
     crop_scale: float
     camera: Camera
     histogram_file: Path | None
+    refine_passes: int = 0  # coarse-to-fine detector passes (absent in older exports: 0)
+    refine_scale: float = 2.0
 
     @property
     def crop_wh(self) -> tuple[int, int]:
@@ -100,6 +105,8 @@ class ExportInfo:
                 float(d["crop_scale"]),
                 camera_from_dict(d["camera"]),
                 folder / hist if hist else None,
+                int(d["detector"].get("refine_passes", 0)),
+                float(d["detector"].get("refine_scale", 2.0)),
             )
         except (KeyError, TypeError, ValueError) as e:
             raise SatposeError(f"{path}: missing or bad field ({e!r})") from None
@@ -183,23 +190,32 @@ class OnnxPredictor:
         """Poses of 8-bit gray images: ``q (N, 4)``, ``r (N, 3)``, ``box (N, 4)`` and the
         per-image ``det_ms`` / ``pose_ms`` (as :func:`~satpose.evaluation.predict.infer_batch`)."""
         from satpose.data.preprocess import apply_crop, crop_window, to_float
+        from satpose.evaluation.predict import detect_boxes
         from satpose.model.pose_param import decode_pose
 
         n = len(images)
         if n == 0:
-            return {"q": np.zeros((0, 4)), "r": np.zeros((0, 3)), "box": np.zeros((0, 4))}
+            return {
+                "q": np.zeros((0, 4)),
+                "r": np.zeros((0, 3)),
+                "box": np.zeros((0, 4)),
+                "box_coarse": np.zeros((0, 4)),
+            }
         imgs = [self.matcher(im) if self.matcher is not None else np.asarray(im) for im in images]
         for im in imgs:
             if im.ndim != 2 or im.dtype != np.uint8:
                 raise SatposeError(f"expected 8-bit grayscale images, got {im.dtype} {im.shape}")
         t0 = time.perf_counter()
-        det_in = np.stack([detector_input(to_float(im), self.info.detector_input) for im in imgs])
-        (nbox,) = self.detector.run(None, {"image": det_in[:, None].astype(np.float32)})
-        boxes = np.stack(
-            [
-                boxes_from_normalized(b, im.shape[1], im.shape[0])
-                for b, im in zip(nbox.astype(np.float64), imgs, strict=True)
-            ]
+
+        def run_detector(x: np.ndarray) -> np.ndarray:
+            return self.detector.run(None, {"image": x.astype(np.float32)})[0]
+
+        boxes, coarse = detect_boxes(
+            run_detector,
+            imgs,
+            self.info.detector_input,
+            self.info.refine_passes,
+            self.info.refine_scale,
         )
         t1 = time.perf_counter()
         crops = [crop_window(b, self.info.crop_wh, scale=self.info.crop_scale) for b in boxes]
@@ -218,6 +234,7 @@ class OnnxPredictor:
             "q": q,
             "r": r,
             "box": boxes,
+            "box_coarse": coarse,
             "det_ms": np.full(n, 1e3 * (t1 - t0) / n),
             "pose_ms": np.full(n, 1e3 * (t2 - t1) / n),
         }

@@ -1,5 +1,6 @@
-"""Inference: detector on the downscaled image, crop about its box, pose network,
-decode to ``q_vbs2tango`` and ``r`` in the camera frame.
+"""Inference: detector on the downscaled image (then, coarse to fine, on
+full-resolution windows about its box), crop about the box, pose network, decode
+to ``q_vbs2tango`` and ``r`` in the camera frame.
 
 :func:`infer_batch` is the one code path used by training-time validation,
 ``satpose evaluate`` and ``satpose predict``; :class:`Predictor` wraps it around a
@@ -38,6 +39,65 @@ def _camera_for(camera: Camera, width: int, height: int) -> Camera:
     return camera if camera.size == (width, height) else camera.scaled(width, height)
 
 
+def refine_window(box: np.ndarray, det_wh: tuple[int, int], scale: float):
+    """The full-resolution window of a refinement pass: centred on ``box`` (full-image
+    pixels), ``scale`` times its larger side, with the detector input's aspect
+    ``det_wh = (width, height)``; a :class:`~satpose.data.preprocess.CropTransform`."""
+    from satpose.data.preprocess import crop_window
+
+    return crop_window(box, det_wh, scale=scale)
+
+
+def window_box_to_full(box_n: np.ndarray, crop) -> np.ndarray:
+    """A box normalised to a window's own edges (the detector's output on that window)
+    back to full-image pixels: ``u = x_n * crop.width + crop.x0 - 0.5``."""
+    b = np.asarray(box_n, dtype=np.float64)
+    wh = np.array([crop.width, crop.height, crop.width, crop.height])
+    return b * wh + np.array([crop.x0, crop.y0, crop.x0, crop.y0]) - 0.5
+
+
+def detect_boxes(
+    run_detector, imgs: Sequence[np.ndarray], input_size: tuple[int, int], passes: int, scale: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Coarse-to-fine boxes of 8-bit gray images, in full-image pixels.
+
+    ``run_detector`` maps a float32 batch ``(B, 1, h, w)`` in [0, 1] to normalised
+    boxes ``(B, 4)`` (the PyTorch and the ONNX path each pass their own). Pass 0 sees
+    the whole image area-resized to ``input_size = (h, w)``; each of ``passes``
+    further passes sees the full-resolution window :func:`refine_window` about the
+    previous box, and its box is mapped back with :func:`window_box_to_full` and
+    clipped to the image. Returns ``(final boxes, pass-0 boxes)``, each ``(N, 4)``.
+    """
+    from satpose.data.preprocess import apply_crop, to_float
+
+    h, w = input_size
+    det_in = np.stack([_detector_input(to_float(im), input_size) for im in imgs])
+    nbox = np.asarray(run_detector(det_in[:, None].astype(np.float32)), dtype=np.float64)
+    scale_px = [np.array([im.shape[1], im.shape[0]] * 2, dtype=np.float64) for im in imgs]
+    boxes = np.stack([b * s - 0.5 for b, s in zip(nbox, scale_px, strict=True)])
+    coarse = boxes.copy()
+    for _ in range(int(passes)):
+        crops = [refine_window(b, (w, h), scale) for b in boxes]
+        win = np.stack([to_float(apply_crop(im, c)) for im, c in zip(imgs, crops, strict=True)])
+        nbox = np.asarray(run_detector(win[:, None].astype(np.float32)), dtype=np.float64)
+        boxes = np.stack(
+            [
+                np.clip(window_box_to_full(b, c), -0.5, s - 0.5)
+                for b, c, s in zip(nbox, crops, scale_px, strict=True)
+            ]
+        )
+    return boxes, coarse
+
+
+def _detector_input(img: np.ndarray, input_size: tuple[int, int]) -> np.ndarray:
+    """Full float image ``(H, W)`` resized (area) to the detector's ``(h, w)`` (the
+    torch-free twin of :func:`satpose.model.detector.detector_input`)."""
+    import cv2
+
+    h, w = input_size
+    return cv2.resize(np.asarray(img, dtype=np.float32), (w, h), interpolation=cv2.INTER_AREA)
+
+
 def infer_batch(
     detector,
     pose_net,
@@ -52,18 +112,23 @@ def infer_batch(
     """Poses of 8-bit gray images ``(H, W)`` (any sizes; ``camera`` is scaled to each).
 
     ``cfg`` is the run's :class:`~satpose.training.config.TrainConfig`. Returns
-    ``q (N, 4)``, ``r (N, 3)``, ``box (N, 4)`` and per-batch ``det_ms``/``pose_ms``
+    ``q (N, 4)``, ``r (N, 3)``, ``box (N, 4)`` (after ``model.detector.refine_passes``
+    refinement passes), ``box_coarse (N, 4)`` (pass 0 alone) and per-batch ``det_ms``/``pose_ms``
     (wall time of each stage including pre/post-processing, divided by N).
     """
     import torch
 
     from satpose.data.preprocess import apply_crop, crop_window, to_float
-    from satpose.model.detector import boxes_from_normalized, detector_input
     from satpose.model.pose_param import decode_pose
 
     n = len(images)
     if n == 0:
-        return {"q": np.zeros((0, 4)), "r": np.zeros((0, 3)), "box": np.zeros((0, 4))}
+        return {
+            "q": np.zeros((0, 4)),
+            "r": np.zeros((0, 3)),
+            "box": np.zeros((0, 4)),
+            "box_coarse": np.zeros((0, 4)),
+        }
     imgs = [matcher(im) if matcher is not None else np.asarray(im) for im in images]
     for im in imgs:
         if im.ndim != 2 or im.dtype != np.uint8:
@@ -75,17 +140,16 @@ def infer_batch(
         if dev_type == "cuda":
             torch.cuda.synchronize()
 
+    def run_detector(x: np.ndarray) -> np.ndarray:
+        with torch.no_grad(), torch.autocast(dev_type, enabled=use_amp):
+            out = detector(torch.from_numpy(x).to(device)).float().cpu().numpy()
+        sync()
+        return out
+
     t0 = time.perf_counter()
-    size = cfg.model.detector.input_size
-    det_in = np.stack([detector_input(to_float(im), size) for im in imgs])
-    with torch.no_grad(), torch.autocast(dev_type, enabled=use_amp):
-        nbox = detector(torch.from_numpy(det_in)[:, None].to(device)).float().cpu().numpy()
-    sync()
-    boxes = np.stack(
-        [
-            boxes_from_normalized(b, im.shape[1], im.shape[0])
-            for b, im in zip(nbox, imgs, strict=True)
-        ]
+    dcfg = cfg.model.detector
+    boxes, coarse = detect_boxes(
+        run_detector, imgs, dcfg.input_size, dcfg.refine_passes, dcfg.refine_scale
     )
     t1 = time.perf_counter()
     crops = [crop_window(b, cfg.crop_wh, scale=cfg.data.crop_scale) for b in boxes]
@@ -106,6 +170,7 @@ def infer_batch(
         "q": q,
         "r": r,
         "box": boxes,
+        "box_coarse": coarse,
         "det_ms": np.full(n, 1e3 * (t1 - t0) / n),
         "pose_ms": np.full(n, 1e3 * (t2 - t1) / n),
     }

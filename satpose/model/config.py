@@ -57,6 +57,13 @@ class DetectorConfig(BaseModel):
 
     ``input_size`` is (height, width); ``levels`` are the two backbone levels fused
     (finer one first) for the dense box head.
+
+    Coarse-to-fine: after the pass on the downscaled whole image, ``refine_passes``
+    more passes of the same network run on a full-resolution window about the last
+    box, ``refine_scale`` times its larger side (the detector's aspect ratio). For
+    this the detector is trained on such windows too: a fraction
+    ``refine_train_fraction`` of its training inputs are windows about jittered true
+    boxes in which the object fills ``refine_train_fill`` of the window's side.
     """
 
     model_config = ConfigDict(extra="forbid")
@@ -69,9 +76,16 @@ class DetectorConfig(BaseModel):
     channels: int = Field(64, ge=8)
     head: Literal["dense"] = "dense"
     drop_path_rate: float = Field(0.0, ge=0.0, lt=1.0)
+    refine_passes: int = Field(0, ge=0, le=4)
+    refine_scale: float = Field(2.0, ge=1.0, le=8.0)
+    refine_train_fraction: float = Field(0.0, ge=0.0, le=1.0)
+    refine_train_fill: tuple[float, float] = (0.2, 0.7)
 
     @model_validator(mode="after")
     def _check(self) -> DetectorConfig:
+        lo, hi = self.refine_train_fill
+        if not 0.0 < lo <= hi <= 1.0:
+            raise ValueError("refine_train_fill must be (low, high) with 0 < low <= high <= 1")
         if self.levels[0] >= self.levels[1]:
             raise ValueError("detector levels must be (finer, coarser), e.g. (2, 3)")
         if min(self.input_size) < 32:

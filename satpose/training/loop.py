@@ -60,6 +60,7 @@ HISTORY_COLUMNS = (
     "val_speed_score",
     "val_speedplus_score",
     "val_mean_iou",
+    "val_mean_iou_coarse",
     "val_median_rot_deg",
     "val_median_t_rel",
     "val_mean_t_m",
@@ -279,15 +280,17 @@ def validate(detector, pose_net, val_labels, val_split, camera, cfg, device, mat
     """Per-image metrics of the detector + crop + pose pipeline on ``val_labels``.
 
     Uses the detector's boxes (as at inference) and returns
-    ``(summary, per_image_rows)`` in the :mod:`satpose.metrics` layouts.
+    ``(summary, per_image_rows)`` in the :mod:`satpose.metrics` layouts; the
+    summary also holds ``mean_iou_coarse``, the mean IoU of the detector's first
+    (downscaled whole-image) pass alone, to judge its refinement passes.
     """
     from satpose.evaluation.predict import infer_batch
-    from satpose.metrics import per_image_table, summarize
+    from satpose.metrics import bbox_iou, per_image_table, summarize
     from satpose.training.torch_data import label_box, read_gray
 
     detector.eval()
     pose_net.eval()
-    qs, rs, boxes, gt_boxes = [], [], [], []
+    qs, rs, boxes, coarse, gt_boxes = [], [], [], [], []
     bs = cfg.data.batch_size
     try:
         for s in range(0, len(val_labels), bs):
@@ -306,6 +309,7 @@ def validate(detector, pose_net, val_labels, val_split, camera, cfg, device, mat
             qs.append(res["q"])
             rs.append(res["r"])
             boxes.append(res["box"])
+            coarse.append(res["box_coarse"])
             for lb, im in zip(chunk, imgs, strict=True):
                 b = label_box(lb, camera)
                 h, w = im.shape
@@ -325,7 +329,10 @@ def validate(detector, pose_net, val_labels, val_split, camera, cfg, device, mat
         np.concatenate(boxes),
         np.stack(gt_boxes),
     )
-    return summarize(rows), rows
+    summ = summarize(rows)
+    iou0 = bbox_iou(np.concatenate(coarse), np.stack(gt_boxes))
+    summ["mean_iou_coarse"] = float(np.nanmean(iou0)) if np.isfinite(iou0).any() else None
+    return summ, rows
 
 
 # --------------------------------------------------------------------------- training
@@ -561,6 +568,7 @@ def train_run(
             "val_speed_score": score,
             "val_speedplus_score": summ["speedplus_score"],
             "val_mean_iou": t2["mean_iou"],
+            "val_mean_iou_coarse": summ["mean_iou_coarse"],
             "val_median_rot_deg": t2["median_rot_deg"],
             "val_median_t_rel": summ["median_t_rel"],
             "val_mean_t_m": t2["mean_t_m"],

@@ -2,8 +2,11 @@
 
 Each item of :class:`PoseTrainDataset` holds
 
-- ``det_image`` (1, h, w): the whole image resized to the detector input;
-  ``det_box`` (4,): the true box normalised to the image edges
+- ``det_image`` (1, h, w): the whole image resized to the detector input or, for
+  a fraction ``model.detector.refine_train_fraction`` of training items, a
+  full-resolution window about the jittered true box (what the detector's
+  refinement passes see, :func:`detector_window`); ``det_box`` (4,): the true box
+  normalised to that input's own edges
   (:func:`satpose.model.detector.boxes_to_normalized`);
 - ``crop_image`` (1, S, S): the crop about the *jittered* true box (the stand-in
   for detector errors), augmented; ``t`` (3,) and ``q`` (4,): the pose in the
@@ -25,9 +28,11 @@ from torch.utils.data import Dataset
 
 from satpose.data.labels import Label
 from satpose.data.preprocess import (
+    CropTransform,
     HistogramMatcher,
     add_white_noise,
     apply_crop,
+    crop_box,
     crop_window,
     gaussian_blur,
     to_float,
@@ -61,6 +66,26 @@ def label_box(label: Label, camera: Camera) -> np.ndarray:
     b = bbox_of_points(uv)
     lim = np.array([camera.width - 1, camera.height - 1] * 2, dtype=np.float64)
     return np.clip(b, 0.0, lim)
+
+
+def detector_window(
+    box: np.ndarray,
+    det_wh: tuple[int, int],
+    fill: tuple[float, float],
+    rng: np.random.Generator,
+) -> CropTransform:
+    """A training window for the detector's refinement passes: the box's larger side
+    (in the window's aspect ``det_wh = (width, height)``) fills a fraction drawn
+    uniformly from ``fill`` of the window, and the window is shifted at random so
+    that the box stays inside it (the stand-in for the coarse pass's errors)."""
+    f = float(rng.uniform(*fill))
+    c = crop_window(box, det_wh, scale=1.0 / f)
+    bw = max(float(box[2] - box[0]), 1.0)
+    bh = max(float(box[3] - box[1]), 1.0)
+    room_x = 0.5 * max(c.width - bw, 0.0)
+    room_y = 0.5 * max(c.height - bh, 0.0)
+    dx, dy = rng.uniform(-room_x, room_x), rng.uniform(-room_y, room_y)
+    return CropTransform(c.x0 + dx, c.y0 + dy, c.width, c.height, c.out_w, c.out_h)
 
 
 def augment_crop(img_u8: np.ndarray, aug: AugmentConfig, rng: np.random.Generator) -> np.ndarray:
@@ -148,7 +173,16 @@ class PoseTrainDataset(Dataset):
         aug = d.augment
         if self.train and aug.enabled and aug.rotate_p > 0 and rng.random() < aug.rotate_p:
             img, q_lab, r_lab, box = self._rotate(label, img, cam, rng)
-        det = detector_input(to_float(img), self.cfg.model.detector.input_size)
+        dcfg = self.cfg.model.detector
+        det = detector_input(to_float(img), dcfg.input_size)
+        det_box = boxes_to_normalized(box, w, h)
+        # a stream of its own, so that the pose crop's draws do not depend on it
+        rng_det = np.random.default_rng([self.seed, self.epoch, int(i), 11])
+        if self.train and rng_det.random() < dcfg.refine_train_fraction:
+            det_h, det_w = dcfg.input_size
+            win = detector_window(box, (det_w, det_h), dcfg.refine_train_fill, rng_det)
+            det = to_float(apply_crop(img, win))
+            det_box = boxes_to_normalized(crop_box(box, win), det_w, det_h)
         jitter = (d.crop_jitter, 2.0 * d.crop_jitter) if self.train and d.crop_jitter > 0 else None
         crop = crop_window(box, self.cfg.crop_wh, scale=d.crop_scale, jitter=jitter, rng=rng)
         patch = apply_crop(img, crop)
@@ -156,7 +190,7 @@ class PoseTrainDataset(Dataset):
         t, q = encode_pose(q_lab, r_lab, crop, cam)
         return {
             "det_image": torch.from_numpy(np.ascontiguousarray(det))[None],
-            "det_box": torch.from_numpy(boxes_to_normalized(box, w, h).astype(np.float32)),
+            "det_box": torch.from_numpy(np.asarray(det_box, dtype=np.float32)),
             "crop_image": torch.from_numpy(np.ascontiguousarray(patch, dtype=np.float32))[None],
             "t": torch.from_numpy(t[0].astype(np.float32)),
             "q": torch.from_numpy(q[0].astype(np.float32)),

@@ -40,6 +40,8 @@ model:
     backbone: tinynet_e
     input_size: [80, 128]
     channels: 32
+    refine_passes: 1  # a second pass on a full-resolution window about the first box
+    refine_train_fraction: 0.5  # half the detector's inputs are such windows
 optim:
   lr: 5.0e-4
   weight_decay: 1.0e-4
