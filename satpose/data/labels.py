@@ -13,8 +13,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import secrets
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,6 +21,7 @@ from typing import Any, Literal
 import numpy as np
 
 from satpose.errors import SatposeError
+from satpose.fileio import atomic_write_text, read_json
 
 Layout = Literal["speed", "speedplus"]
 
@@ -132,21 +131,6 @@ def label_to_dict(label: Label, layout: Layout) -> dict:
     return d
 
 
-def read_json(path: Path) -> Any:
-    """Parsed JSON of ``path``; SatposeError("path: reason") when it cannot be read."""
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError as e:
-        raise SatposeError(f"{path}: file not found") from e
-    except (OSError, UnicodeDecodeError) as e:
-        raise SatposeError(f"{path}: cannot read ({e})") from e
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError as e:
-        raise SatposeError(f"{path}: invalid JSON ({e})") from e
-
-
 def read_labels(path: Path) -> list[Label]:
     """All labels of a SPEED / SPEED+ label file (a JSON list of objects)."""
     path = Path(path)
@@ -154,23 +138,6 @@ def read_labels(path: Path) -> list[Label]:
     if not isinstance(data, list):
         raise SatposeError(f"{path}: expected a JSON list of labels, got {type(data).__name__}")
     return [label_from_dict(d, source=f"{path}[{i}]") for i, d in enumerate(data)]
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file in the same folder and
-    ``os.replace``, so a kill never leaves a half-written file; creates parent dirs.
-    The file gets the usual permissions (0o666 less the umask)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
 
 
 def write_labels(path: Path, labels: Sequence[Label], *, layout: Layout) -> None:

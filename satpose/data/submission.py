@@ -22,8 +22,9 @@ from typing import Literal
 
 import numpy as np
 
-from satpose.data.labels import Label, atomic_write_text
+from satpose.data.labels import Label
 from satpose.errors import SatposeError
+from satpose.fileio import atomic_write_text, read_text
 
 Challenge = Literal["speed", "speedplus"]
 SPEEDPLUS_DOMAINS = ("lightbox", "sunlamp")
@@ -103,12 +104,7 @@ def read_submission(path: Path, *, challenge: Challenge | None = None) -> list[S
     """Rows of a Kelvins submission CSV; the challenge is told by the column count
     (8: SPEED 2019, 9: SPEED+ 2021) unless given. A header line, if any, is skipped."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError as e:
-        raise SatposeError(f"{path}: file not found") from e
-    except (OSError, UnicodeDecodeError) as e:
-        raise SatposeError(f"{path}: cannot read ({e})") from e
+    text = read_text(path)
     rows: list[SubmissionRow] = []
     for lineno, fields in enumerate(csv.reader(io.StringIO(text)), start=1):
         fields = [f.strip() for f in fields]

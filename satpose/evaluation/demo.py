@@ -17,6 +17,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from satpose.errors import SatposeError
+from satpose.fileio import atomic_write_bytes
 
 STATE_FILE = "demo.json"
 TOTAL_MINUTES = 20.0
@@ -114,8 +115,6 @@ def _render_in_child(data: Path, size: DemoSize, workers: int, progress: bool) -
 
 def _write_contact_sheet(data: Path, path: Path) -> None:
     """The first 12 training images, tiled, as a PNG (written atomically)."""
-    import os
-    import tempfile
 
     import cv2
 
@@ -124,10 +123,7 @@ def _write_contact_sheet(data: Path, path: Path) -> None:
     ok, png = cv2.imencode(".png", contact_sheet(data, "train", n=12, cols=4, width=320))
     if not ok:
         return
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    with os.fdopen(fd, "wb") as f:
-        f.write(png.tobytes())
-    os.replace(tmp, path)
+    atomic_write_bytes(path, png.tobytes())
 
 
 def run_demo(

@@ -15,8 +15,6 @@ import datetime as _dt
 import html
 import json
 import math
-import os
-import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,6 +23,7 @@ import numpy as np
 
 from satpose.errors import SatposeError
 from satpose.evaluation import figures as F
+from satpose.fileio import atomic_write_bytes
 
 #: The paper's Table II: mean / median IoU, rotation error (deg), translation error (m).
 #: URSONet reports no IoU.
@@ -446,18 +445,6 @@ def render_markdown(title: str, meta: str, sections: list[Section], fig_dir: str
     return "\n".join(out)
 
 
-def _atomic_write(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def build_report(
     run: str | Path,
     *,
@@ -508,10 +495,10 @@ def build_report(
     fig_dir = "figures"
     for s in sections:
         for name, png, _ in s.images:
-            _atomic_write(out_dir / fig_dir / f"{name}.png", png)
+            atomic_write_bytes(out_dir / fig_dir / f"{name}.png", png)
     html_path, md_path = out_dir / "report.html", out_dir / "report.md"
-    _atomic_write(html_path, render_html(title, meta, sections).encode("utf-8"))
-    _atomic_write(md_path, render_markdown(title, meta, sections, fig_dir).encode("utf-8"))
+    atomic_write_bytes(html_path, render_html(title, meta, sections).encode("utf-8"))
+    atomic_write_bytes(md_path, render_markdown(title, meta, sections, fig_dir).encode("utf-8"))
     return ReportFiles(html_path, md_path, metrics)
 
 

@@ -7,8 +7,6 @@ from __future__ import annotations
 
 import csv
 import math
-import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -16,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from satpose.errors import SatposeError
+from satpose.fileio import atomic_path
 from satpose.metrics.pose_error import (
     bbox_iou,
     relative_translation_error,
@@ -126,19 +125,11 @@ def write_per_image_csv(path: str | Path, rows: Sequence[Mapping[str, Any]]) -> 
 
     NaN is written as an empty field; floats round-trip exactly.
     """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", newline="") as f:
-            w = csv.writer(f)
-            w.writerow(PER_IMAGE_COLUMNS)
-            for row in rows:
-                w.writerow([row["filename"], *(_fmt(row[c]) for c in PER_IMAGE_COLUMNS[1:])])
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_path(path) as tmp, open(tmp, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(PER_IMAGE_COLUMNS)
+        for row in rows:
+            w.writerow([row["filename"], *(_fmt(row[c]) for c in PER_IMAGE_COLUMNS[1:])])
 
 
 def read_per_image_csv(path: str | Path) -> list[dict[str, Any]]:

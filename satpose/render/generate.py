@@ -15,8 +15,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 from typing import Literal
@@ -33,6 +31,7 @@ from satpose.data.labels import (
 )
 from satpose.data.layout import CAMERA_FILE, split_paths
 from satpose.errors import SatposeError
+from satpose.fileio import atomic_write_bytes
 from satpose.geometry import Camera, project_points
 from satpose.render.scene import LIGHTBOX, SYNTHETIC, Look, image_rng, sample_pose, sample_scene
 from satpose.tango import KEYPOINTS
@@ -166,18 +165,6 @@ def shard_jobs(jobs: list[Job], shard: tuple[int, int] | None) -> list[Job]:
 
 
 # -- one image --------------------------------------------------------------------------
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def _part_path(root: Path, job: Job) -> Path:
     return root / STATE_DIR / "parts" / job.split / (PurePosixPath(job.filename).stem + ".json")
 
@@ -216,8 +203,8 @@ def _render_job(renderer, plan: Plan, job: Job) -> Label:
     ok2, png = cv2.imencode(".png", layers.mask)
     if not (ok and ok2):
         raise SatposeError(f"{paths.image_dir / job.filename}: could not encode the image")
-    _atomic_write_bytes(paths.image_dir / job.filename, jpg.tobytes())
-    _atomic_write_bytes(mask_file, png.tobytes())
+    atomic_write_bytes(paths.image_dir / job.filename, jpg.tobytes())
+    atomic_write_bytes(mask_file, png.tobytes())
 
     uv = project_points(KEYPOINTS, q, r, camera)
     visible = keypoint_visibility(layers, q, r, camera)

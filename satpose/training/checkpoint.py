@@ -9,31 +9,17 @@ gives a :class:`SatposeError` naming it.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import torch
 
 from satpose.errors import SatposeError
+from satpose.fileio import atomic_path
 
 STATE_FORMAT = "satpose-train-state"
 STATE_VERSION = 1
 WEIGHTS_FORMAT = "satpose-weights"
-
-
-def _atomic(path: Path, write) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def save_weights(
@@ -44,7 +30,8 @@ def save_weights(
 
     tensors = {k: v.detach().to("cpu").contiguous() for k, v in state.items()}
     meta = {"format": WEIGHTS_FORMAT, "kind": kind, "config": json.dumps(config or {})}
-    _atomic(path, lambda tmp: save_file(tensors, tmp, metadata=meta))
+    with atomic_path(path) as tmp:
+        save_file(tensors, str(tmp), metadata=meta)
 
 
 def load_weights(path: Path, *, kind: str) -> tuple[dict[str, torch.Tensor], dict]:
@@ -87,7 +74,8 @@ def load_state_dict_checked(module: torch.nn.Module, state: dict, path: Path) ->
 def save_state(path: Path, state: dict[str, Any]) -> None:
     """Write the full training state atomically (tensors and plain values only)."""
     full = {"format": STATE_FORMAT, "version": STATE_VERSION, **state}
-    _atomic(path, lambda tmp: torch.save(full, tmp))
+    with atomic_path(path) as tmp:
+        torch.save(full, tmp)
 
 
 def load_state(path: Path) -> dict[str, Any]:

@@ -6,8 +6,6 @@ from __future__ import annotations
 import csv
 import json
 import math
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -15,6 +13,7 @@ import numpy as np
 import optuna
 import torch
 
+from satpose.fileio import atomic_path
 from satpose.tune.config import TuneConfig
 from satpose.tune.posterior import (
     StudyGP,
@@ -27,16 +26,9 @@ from satpose.tune.study import FAIL_REASON, SCORE, SURPLUS
 
 
 def _atomic_write(path: Path, write) -> None:  # noqa: ANN001
-    """Write through a temp file in the same folder, then rename (never half a file)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        write(Path(tmp))
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    """Call ``write(tmp)`` on a temp path that then replaces ``path`` (never half a file)."""
+    with atomic_path(path) as tmp:
+        write(tmp)
 
 
 def _fmt(v: Any) -> str:
