@@ -19,6 +19,8 @@ import pytest
 torch = pytest.importorskip("torch")
 pytest.importorskip("timm")
 
+from tiny_config import TINY_TRAIN  # noqa: E402
+
 from satpose.data.example import write_example_dataset  # noqa: E402
 from satpose.errors import SatposeError  # noqa: E402
 from satpose.training import checkpoint as ckpt  # noqa: E402
@@ -31,26 +33,7 @@ from satpose.training.config import (  # noqa: E402
     resolve_config,
 )
 
-TINY = {
-    "model.pose.backbone": "tinynet_e",
-    "model.pose.input_size": [48, 48],
-    "model.pose.d_model": 16,
-    "model.pose.nhead": 2,
-    "model.pose.num_encoder_layers": 1,
-    "model.pose.num_decoder_layers": 1,
-    "model.pose.dim_feedforward": 32,
-    "model.pose.head_hidden": 32,
-    "model.pose.num_queries": 2,
-    "model.detector.backbone": "tinynet_e",
-    "model.detector.input_size": [48, 80],
-    "model.detector.channels": 16,
-    "data.batch_size": 2,
-    "data.workers": 0,
-    "data.augment.photometric_p": 0.0,
-    "optim.epochs": 2,
-    "runtime.device": "cpu",
-    "runtime.minutes": None,
-}
+TINY = {**TINY_TRAIN}
 
 
 def tiny_config(**extra) -> TrainConfig:
