@@ -47,7 +47,7 @@ optim:
   weight_decay: 1.0e-4
   schedule: cosine
   warmup_fraction: 0.03
-  epochs: 8  # an upper bound: the schedule is fitted to 15 minutes
+  epochs: 40  # an upper bound: the schedule is fitted to the 15 minutes (8 epochs ended in ~8 min on an idle 2-core machine)
   grad_clip: 5.0
 runtime:
   device: auto
