@@ -382,3 +382,12 @@ def test_random_quaternions_unit_and_uniform():
     assert abs(angle.mean() - mean_angle) < 5 * sd / math.sqrt(n)
     # Not a fixed sequence: another generator gives other attitudes.
     assert not np.allclose(random_quaternions(3, np.random.default_rng(1)), q[:3])
+
+
+def test_camera_dict_round_trip_is_exact() -> None:
+    for cam in (Camera.speed(), Camera.speedplus().scaled(640, 400)):
+        back = Camera.from_dict(cam.to_dict())
+        assert back == cam
+        assert back.K.tolist() == cam.K.tolist()
+    with pytest.raises(KeyError):
+        Camera.from_dict({"fx": 1.0})

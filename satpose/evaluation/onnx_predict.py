@@ -45,15 +45,7 @@ def is_export(path: str | Path) -> bool:
 
 def camera_from_dict(d: dict) -> Camera:
     """A camera from ``satpose.evaluation.predict.camera_to_dict``'s fields."""
-    return Camera(
-        float(d["fx"]),
-        float(d["fy"]),
-        float(d["cx"]),
-        float(d["cy"]),
-        int(d["width"]),
-        int(d["height"]),
-        tuple(float(v) for v in d.get("dist", [0.0] * 5)),
-    )
+    return Camera.from_dict(d)
 
 
 @dataclass(frozen=True)

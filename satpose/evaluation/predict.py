@@ -197,16 +197,7 @@ def run_camera(run: Path) -> Camera:
     path = Path(run) / "dataset.json"
     try:
         d = json.loads(path.read_text())
-        c = d["camera"]
-        return Camera(
-            float(c["fx"]),
-            float(c["fy"]),
-            float(c["cx"]),
-            float(c["cy"]),
-            int(c["width"]),
-            int(c["height"]),
-            tuple(float(v) for v in c.get("dist", [0.0] * 5)),
-        )
+        return Camera.from_dict(d["camera"])
     except OSError as e:
         raise SatposeError(f"{path}: cannot read ({e.strerror or e})") from None
     except (ValueError, KeyError, TypeError) as e:
@@ -280,15 +271,8 @@ class Predictor:
 
 
 def camera_to_dict(camera: Camera) -> dict:
-    return {
-        "fx": camera.fx,
-        "fy": camera.fy,
-        "cx": camera.cx,
-        "cy": camera.cy,
-        "width": camera.width,
-        "height": camera.height,
-        "dist": list(camera.dist),
-    }
+    """The camera's fields as recorded in ``dataset.json`` and exports."""
+    return camera.to_dict()
 
 
 def write_predictions(out: Path, predictions: Sequence[Prediction], camera: Camera) -> list[Path]:

@@ -158,6 +158,31 @@ class Camera:
             raise SatposeError(f"{name}: not 'speed', 'speedplus' or an existing camera.json")
         return cls.from_json(name)
 
+    def to_dict(self) -> dict:
+        """Plain fields (pixels) for satpose's own records (run folders, exports)."""
+        return {
+            "fx": self.fx,
+            "fy": self.fy,
+            "cx": self.cx,
+            "cy": self.cy,
+            "width": self.width,
+            "height": self.height,
+            "dist": list(self.dist),
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Camera:
+        """Inverse of :meth:`to_dict`; KeyError / ValueError / TypeError on bad fields."""
+        return cls(
+            float(d["fx"]),
+            float(d["fy"]),
+            float(d["cx"]),
+            float(d["cy"]),
+            int(d["width"]),
+            int(d["height"]),
+            tuple(float(v) for v in d.get("dist", [0.0] * 5)),
+        )
+
     def to_json_dict(self) -> dict:
         """SPEED+ camera.json fields (pixel units; ``ppx``/``ppy`` as published: pixel pitch)."""
         return {
