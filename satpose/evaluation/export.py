@@ -15,7 +15,6 @@ import io
 import json
 import os
 import shutil
-import tempfile
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,6 +29,7 @@ from satpose.evaluation.onnx_predict import (
     EXPORT_VERSION,
     POSE_PARAM,
 )
+from satpose.fileio import atomic_path
 
 Exporter = Literal["dynamo", "torchscript"]
 
@@ -46,39 +46,25 @@ def _export_one(module, example, path: Path, outputs: list[str], opset: int, exp
     os.replace); input ``image``, the batch axis dynamic."""
     import torch
 
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        with warnings.catch_warnings(), contextlib.redirect_stdout(io.StringIO()):
-            warnings.simplefilter("ignore")
-            if exporter == "dynamo":
-                batch = torch.export.Dim("batch", min=1, max=4096)
-                torch.onnx.export(
-                    module,
-                    (example,),
-                    tmp,
-                    input_names=["image"],
-                    output_names=outputs,
-                    opset_version=opset,
-                    dynamo=True,
-                    external_data=False,
-                    dynamic_shapes=({0: batch},),
-                    verbose=False,
-                )
-            else:
-                torch.onnx.export(
-                    module,
-                    (example,),
-                    tmp,
-                    input_names=["image"],
-                    output_names=outputs,
-                    opset_version=opset,
-                    dynamo=False,
-                    dynamic_axes={"image": {0: "batch"}, **{o: {0: "batch"} for o in outputs}},
-                )
-        os.replace(tmp, path)
-    finally:
-        Path(tmp).unlink(missing_ok=True)
+    kwargs: dict = {"input_names": ["image"], "output_names": outputs, "opset_version": opset}
+    if exporter == "dynamo":
+        batch = torch.export.Dim("batch", min=1, max=4096)
+        kwargs |= {
+            "dynamo": True,
+            "external_data": False,
+            "dynamic_shapes": ({0: batch},),
+            "verbose": False,
+        }
+    else:
+        axes = {"image": {0: "batch"}, **{o: {0: "batch"} for o in outputs}}
+        kwargs |= {"dynamo": False, "dynamic_axes": axes}
+    with (
+        atomic_path(path) as tmp,
+        warnings.catch_warnings(),
+        contextlib.redirect_stdout(io.StringIO()),
+    ):
+        warnings.simplefilter("ignore")
+        torch.onnx.export(module, (example,), str(tmp), **kwargs)
 
 
 def _pose_outputs(pose_net):
