@@ -182,8 +182,7 @@ class OnnxPredictor:
         """Poses of 8-bit gray images: ``q (N, 4)``, ``r (N, 3)``, ``box (N, 4)`` and the
         per-image ``det_ms`` / ``pose_ms`` (as :func:`~satpose.evaluation.predict.infer_batch`)."""
         from satpose.data.preprocess import apply_crop, crop_window, to_float
-        from satpose.evaluation.predict import detect_boxes
-        from satpose.model.pose_param import decode_pose
+        from satpose.evaluation.predict import decode_batch, detect_boxes
 
         n = len(images)
         if n == 0:
@@ -214,13 +213,7 @@ class OnnxPredictor:
         pose_in = np.stack([to_float(apply_crop(im, c)) for im, c in zip(imgs, crops, strict=True)])
         t_par, q_par = self.pose.run(["t", "q"], {"image": pose_in[:, None].astype(np.float32)})
         t_par, q_par = t_par.astype(np.float64), q_par.astype(np.float64)
-        q = np.zeros((n, 4))
-        r = np.zeros((n, 3))
-        for i, (im, c) in enumerate(zip(imgs, crops, strict=True)):
-            h, w = im.shape
-            cam = self.camera if self.camera.size == (w, h) else self.camera.scaled(w, h)
-            qi, ri = decode_pose(t_par[i : i + 1], q_par[i : i + 1], c, cam)
-            q[i], r[i] = qi[0], ri[0]
+        q, r = decode_batch(t_par, q_par, imgs, crops, self.camera)
         t2 = time.perf_counter()
         return {
             "q": q,

@@ -39,6 +39,20 @@ def _camera_for(camera: Camera, width: int, height: int) -> Camera:
     return camera if camera.size == (width, height) else camera.scaled(width, height)
 
 
+def decode_batch(t_par, q_par, imgs, crops, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
+    """Network outputs ``(n, 3)``, ``(n, 4)`` to ``q_vbs2tango`` and ``r`` per image, each
+    with its crop and the camera scaled to its size (shared by PyTorch and ONNX paths)."""
+    from satpose.model.pose_param import decode_pose
+
+    n = len(imgs)
+    q, r = np.zeros((n, 4)), np.zeros((n, 3))
+    for i, (im, c) in enumerate(zip(imgs, crops, strict=True)):
+        cam = _camera_for(camera, im.shape[1], im.shape[0])
+        qi, ri = decode_pose(t_par[i : i + 1], q_par[i : i + 1], c, cam)
+        q[i], r[i] = qi[0], ri[0]
+    return q, r
+
+
 def refine_window(box: np.ndarray, det_wh: tuple[int, int], scale: float):
     """The full-resolution window of a refinement pass: centred on ``box`` (full-image
     pixels), ``scale`` times its larger side, with the detector input's aspect
@@ -119,7 +133,6 @@ def infer_batch(
     import torch
 
     from satpose.data.preprocess import apply_crop, crop_window, to_float
-    from satpose.model.pose_param import decode_pose
 
     n = len(images)
     if n == 0:
@@ -158,12 +171,7 @@ def infer_batch(
         out = pose_net(torch.from_numpy(pose_in)[:, None].to(device))
     t_par = out["t"].float().cpu().numpy().astype(np.float64)
     q_par = out["q"].float().cpu().numpy().astype(np.float64)
-    q = np.zeros((n, 4))
-    r = np.zeros((n, 3))
-    for i, (im, c) in enumerate(zip(imgs, crops, strict=True)):
-        cam = _camera_for(camera, im.shape[1], im.shape[0])
-        qi, ri = decode_pose(t_par[i : i + 1], q_par[i : i + 1], c, cam)
-        q[i], r[i] = qi[0], ri[0]
+    q, r = decode_batch(t_par, q_par, imgs, crops, camera)
     sync()
     t2 = time.perf_counter()
     return {
