@@ -31,6 +31,24 @@ SHADOW_SIZE = 2048
 MIN_ROD_PX = 0.6  # rods are drawn at least this radius (pixels), dimmed to match
 SAMPLES = 4  # MSAA samples; a mask pixel is one that at least one sample covers
 
+#: Value noise shared by the spacecraft and Earth shaders.
+_NOISE_GLSL = """
+float hash(vec3 p) {
+    p = fract(p * 0.3183099 + vec3(0.1, 0.2, 0.3));
+    p *= 17.0;
+    return fract(p.x * p.y * p.z * (p.x + p.y + p.z));
+}
+float vnoise(vec3 x) {
+    vec3 i = floor(x);
+    vec3 f = fract(x);
+    f = f * f * (3.0 - 2.0 * f);
+    return mix(mix(mix(hash(i + vec3(0, 0, 0)), hash(i + vec3(1, 0, 0)), f.x),
+                   mix(hash(i + vec3(0, 1, 0)), hash(i + vec3(1, 1, 0)), f.x), f.y),
+               mix(mix(hash(i + vec3(0, 0, 1)), hash(i + vec3(1, 0, 1)), f.x),
+                   mix(hash(i + vec3(0, 1, 1)), hash(i + vec3(1, 1, 1)), f.x), f.y), f.z);
+}
+""".strip("\n")
+
 _VERT = """
 #version 330
 uniform mat3 R;
@@ -97,7 +115,8 @@ _SHADOW_FRAG = """
 void main() {}
 """
 
-_FRAG = """
+_FRAG = (
+    """
 #version 330
 uniform vec3 sun;
 uniform float sun_intensity;
@@ -121,20 +140,9 @@ in float v_thin;
 flat in int v_mat;
 out vec4 frag;
 
-float hash(vec3 p) {
-    p = fract(p * 0.3183099 + vec3(0.1, 0.2, 0.3));
-    p *= 17.0;
-    return fract(p.x * p.y * p.z * (p.x + p.y + p.z));
-}
-float vnoise(vec3 x) {
-    vec3 i = floor(x);
-    vec3 f = fract(x);
-    f = f * f * (3.0 - 2.0 * f);
-    return mix(mix(mix(hash(i + vec3(0, 0, 0)), hash(i + vec3(1, 0, 0)), f.x),
-                   mix(hash(i + vec3(0, 1, 0)), hash(i + vec3(1, 1, 0)), f.x), f.y),
-               mix(mix(hash(i + vec3(0, 0, 1)), hash(i + vec3(1, 0, 1)), f.x),
-                   mix(hash(i + vec3(0, 1, 1)), hash(i + vec3(1, 1, 1)), f.x), f.y), f.z);
-}
+"""
+    + _NOISE_GLSL
+    + """
 float lit_fraction(vec3 p, vec3 n) {
     vec3 q = L * (p - centre) / extent;
     vec2 uv = q.xy * 0.5 + 0.5;
@@ -185,6 +193,7 @@ void main() {
     frag = vec4(radiance, 1.0, v_cam.z, 0.0);
 }
 """
+)
 
 _EARTH_VERT = """
 #version 330
@@ -192,7 +201,8 @@ in vec2 in_xy;
 void main() { gl_Position = vec4(in_xy, 0.0, 1.0); }
 """
 
-_EARTH_FRAG = """
+_EARTH_FRAG = (
+    """
 #version 330
 uniform vec4 K;            // fx, fy, cx, cy
 uniform vec3 earth_centre; // camera frame, in Earth radii
@@ -202,20 +212,9 @@ uniform float gain;
 uniform float background;
 out vec4 frag;
 
-float hash(vec3 p) {
-    p = fract(p * 0.3183099 + vec3(0.1, 0.2, 0.3));
-    p *= 17.0;
-    return fract(p.x * p.y * p.z * (p.x + p.y + p.z));
-}
-float vnoise(vec3 x) {
-    vec3 i = floor(x);
-    vec3 f = fract(x);
-    f = f * f * (3.0 - 2.0 * f);
-    return mix(mix(mix(hash(i + vec3(0, 0, 0)), hash(i + vec3(1, 0, 0)), f.x),
-                   mix(hash(i + vec3(0, 1, 0)), hash(i + vec3(1, 1, 0)), f.x), f.y),
-               mix(mix(hash(i + vec3(0, 0, 1)), hash(i + vec3(1, 0, 1)), f.x),
-                   mix(hash(i + vec3(0, 1, 1)), hash(i + vec3(1, 1, 1)), f.x), f.y), f.z);
-}
+"""
+    + _NOISE_GLSL
+    + """
 float fbm(vec3 p, int octaves) {
     float a = 0.5, s = 0.0;
     for (int i = 0; i < octaves; i++) {
@@ -263,6 +262,7 @@ void main() {
     frag = vec4(background + radiance, 0.0, 0.0, 1.0);
 }
 """
+)
 
 
 @dataclass
