@@ -28,8 +28,8 @@ import numpy as np
 def untrained_run(folder: Path, preset: str) -> Path:
     import torch
 
-    from satpose.evaluation.predict import camera_to_dict
     from satpose.geometry import Camera
+    from satpose.inference.predict import camera_to_dict
     from satpose.model.registry import create_detector, create_pose_net
     from satpose.training.checkpoint import save_weights
     from satpose.training.config import load_preset
@@ -84,9 +84,9 @@ def main() -> None:
 
     import torch
 
-    from satpose.evaluation.export import export_run
-    from satpose.evaluation.onnx_predict import OnnxPredictor, read_gray
-    from satpose.evaluation.predict import Predictor, list_images
+    from satpose.inference.export import export_run
+    from satpose.inference.onnx_predict import OnnxPredictor, read_gray
+    from satpose.inference.predict import Predictor, list_images
 
     torch.set_num_threads(args.threads)
     torch.set_num_interop_threads(1)

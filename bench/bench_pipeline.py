@@ -50,7 +50,7 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     from satpose.evaluation.evaluate import evaluate_run
-    from satpose.evaluation.predict import Predictor
+    from satpose.inference.predict import Predictor
     from satpose.render import render_dataset
     from satpose.training.api import train
     from satpose.training.config import apply_overrides, load_preset, parse_set

@@ -54,3 +54,44 @@ def speedplus_dataset(tmp_path_factory):
         seed=0,
         progress=False,
     )
+
+
+# -- Tiny training configs (a few seconds per run on one CPU thread) ---------------------
+#: Overrides that make the quick preset tiny enough for tests (training, tuning, export).
+TINY_TRAIN = {
+    "model.pose.backbone": "tinynet_e",
+    "model.pose.input_size": [48, 48],
+    "model.pose.d_model": 16,
+    "model.pose.nhead": 2,
+    "model.pose.num_encoder_layers": 1,
+    "model.pose.num_decoder_layers": 1,
+    "model.pose.dim_feedforward": 32,
+    "model.pose.head_hidden": 32,
+    "model.pose.num_queries": 2,
+    "model.detector.backbone": "tinynet_e",
+    "model.detector.input_size": [48, 80],
+    "model.detector.channels": 16,
+    "data.batch_size": 2,
+    "data.workers": 0,
+    "data.augment.photometric_p": 0.0,
+    "optim.epochs": 2,
+    "runtime.device": "cpu",
+    "runtime.minutes": None,
+}
+
+
+@pytest.fixture(scope="session")
+def tiny_overrides() -> dict:
+    """A copy of :data:`TINY_TRAIN`, the overrides that make the quick preset tiny."""
+    return dict(TINY_TRAIN)
+
+
+@pytest.fixture(scope="session")
+def tiny_config():
+    """``make(**extra) -> TrainConfig``: the quick preset with :data:`TINY_TRAIN` and ``extra``."""
+    from satpose.training.config import apply_overrides, load_preset
+
+    def make(**extra):
+        return apply_overrides(load_preset("quick"), {**TINY_TRAIN, **extra})
+
+    return make

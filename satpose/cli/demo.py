@@ -16,6 +16,6 @@ def command(
     Renders a small dataset, trains the quick preset, evaluates it and writes the
     report; prints Table II and the report's path. Rerunning reuses what is done.
     """
-    from satpose.evaluation.demo import run_demo
+    from satpose.workflows.demo import run_demo
 
     run_demo(out, tiny=tiny, echo=typer.echo)

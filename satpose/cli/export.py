@@ -30,7 +30,7 @@ def command(
     sizes, crop and pose-decoding constants). Run it with `satpose predict OUT IMAGES...`
     on an install with only the `onnx` extra (no torch).
     """
-    from satpose.evaluation.export import export_run
+    from satpose.inference.export import export_run
 
     res = export_run(run, onnx, opset=opset, exporter=exporter, check=check)
     for p in res.files:

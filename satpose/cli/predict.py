@@ -34,11 +34,11 @@ def command(
     """Predict q (q_vbs2tango) and r (metres) for each image. OUT.csv has the Kelvins
     2019 layout (filename, q1..q4, r1..r3, no header); OUT.json adds boxes and
     timings. The camera is scaled to each image's size."""
-    from satpose.evaluation.onnx_predict import is_export
+    from satpose.inference.onnx_predict import is_export
 
     if is_export(run):  # an ONNX export: onnxruntime + numpy + OpenCV, no torch import
-        from satpose.evaluation.onnx_predict import predict_files
         from satpose.geometry import Camera
+        from satpose.inference.onnx_predict import predict_files
 
         cam = Camera.from_name(camera) if camera is not None else None
         n, written = predict_files(
@@ -50,8 +50,8 @@ def command(
     from tqdm.auto import tqdm
 
     from satpose.evaluation.evaluate import train_matcher
-    from satpose.evaluation.predict import Predictor, list_images, write_predictions
     from satpose.geometry import Camera
+    from satpose.inference.predict import Predictor, list_images, write_predictions
     from satpose.training.torch_data import read_gray
 
     cam = Camera.from_name(camera) if camera is not None else None

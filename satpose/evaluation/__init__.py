@@ -1,3 +1,2 @@
-"""Evaluation and inference: ``evaluate`` (Table II, SPEED scores, per-image CSV),
-``predict`` (the detector + pose pipeline, :class:`~satpose.evaluation.predict.Predictor`),
-reports, figures and export. Submodules import torch only when used."""
+"""Evaluation: the one evaluator that scores a split (Table II, SPEED / SPEED+ scores,
+per-image CSV), used by training-time validation and by ``satpose evaluate``."""

@@ -79,7 +79,7 @@ def evaluate_run(
 
     from satpose.data.labels import atomic_write_text
     from satpose.data.layout import Dataset
-    from satpose.evaluation.predict import Predictor
+    from satpose.inference.predict import Predictor
     from satpose.metrics import per_image_table, summarize, write_per_image_csv
     from satpose.training.torch_data import label_box, read_gray
 

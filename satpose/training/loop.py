@@ -142,7 +142,7 @@ def build_matcher(ds: Dataset, name: str | None, n: int = 64):
     if not name:
         return None
     from satpose.data.preprocess import HistogramMatcher
-    from satpose.evaluation.predict import list_images
+    from satpose.inference.predict import list_images
     from satpose.training.torch_data import read_gray
 
     if Path(name).is_dir():
@@ -284,7 +284,7 @@ def validate(detector, pose_net, val_labels, val_split, camera, cfg, device, mat
     summary also holds ``mean_iou_coarse``, the mean IoU of the detector's first
     (downscaled whole-image) pass alone, to judge its refinement passes.
     """
-    from satpose.evaluation.predict import infer_batch
+    from satpose.inference.predict import infer_batch
     from satpose.metrics import bbox_iou, per_image_table, summarize
     from satpose.training.torch_data import label_box, read_gray
 
@@ -370,7 +370,7 @@ def train_run(
     """
     from torch.utils.data import DataLoader
 
-    from satpose.evaluation.predict import camera_to_dict
+    from satpose.inference.predict import camera_to_dict
     from satpose.model.registry import create_detector, create_pose_net
     from satpose.training.torch_data import PoseTrainDataset
 

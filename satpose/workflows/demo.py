@@ -118,7 +118,7 @@ def _write_contact_sheet(data: Path, path: Path) -> None:
 
     import cv2
 
-    from satpose.render.contact_sheet import contact_sheet
+    from satpose.report.contact_sheet import contact_sheet
 
     ok, png = cv2.imencode(".png", contact_sheet(data, "train", n=12, cols=4, width=320))
     if not ok:
@@ -130,7 +130,7 @@ def run_demo(
     out: str | Path, *, tiny: bool = False, echo: Callable[[str], None] = print
 ) -> DemoResult:
     """Run (or resume) the demo in ``out``; returns Table II metrics and the report path."""
-    from satpose.evaluation.report import build_report, table2_text
+    from satpose.report.report import build_report, table2_text
 
     size = TINY if tiny else FULL
     out = Path(out)

@@ -37,9 +37,7 @@ TABLE2_KEYS = {"mean_iou", "median_iou", "mean_rot_deg", "median_rot_deg", "mean
 
 
 @pytest.fixture(scope="module")
-def trained(tmp_path_factory):
-    from test_training import tiny_config
-
+def trained(tmp_path_factory, tiny_config):
     from satpose.training.api import train
 
     base = tmp_path_factory.mktemp("eval")

@@ -14,9 +14,9 @@ import pytest
 import torch
 
 from satpose.errors import SatposeError
-from satpose.evaluation import onnx_predict as OP
-from satpose.evaluation.predict import Predictor, camera_to_dict
 from satpose.geometry import Camera
+from satpose.inference import onnx_predict as OP
+from satpose.inference.predict import Predictor, camera_to_dict
 
 TINY = {
     "model.pose.backbone": "tinynet_e",
@@ -67,7 +67,7 @@ def make_images(n: int = 4, seed: int = 1) -> list[np.ndarray]:
 
 @pytest.fixture(scope="module")
 def exported(tmp_path_factory):
-    from satpose.evaluation.export import export_run
+    from satpose.inference.export import export_run
 
     root = tmp_path_factory.mktemp("export")
     run = make_untrained_run(root / "run")

@@ -6,7 +6,8 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from satpose.evaluation.overlay import (
+from satpose.geometry import Camera, project_points
+from satpose.report.overlay import (
     EST_COLOUR,
     TRUE_COLOUR,
     Pose,
@@ -14,7 +15,6 @@ from satpose.evaluation.overlay import (
     draw_overlay,
     to_bgr,
 )
-from satpose.geometry import Camera, project_points
 from satpose.tango import KEYPOINTS
 
 CAM = Camera.speed().scaled(320, 200)

@@ -19,25 +19,16 @@ import pytest
 torch = pytest.importorskip("torch")
 pytest.importorskip("timm")
 
-from tiny_config import TINY_TRAIN  # noqa: E402
-
 from satpose.data.example import write_example_dataset  # noqa: E402
 from satpose.errors import SatposeError  # noqa: E402
 from satpose.training import checkpoint as ckpt  # noqa: E402
 from satpose.training.config import (  # noqa: E402
-    TrainConfig,
     apply_overrides,
     load_config,
     load_preset,
     parse_set,
     resolve_config,
 )
-
-TINY = {**TINY_TRAIN}
-
-
-def tiny_config(**extra) -> TrainConfig:
-    return apply_overrides(load_preset("quick"), {**TINY, **extra})
 
 
 @pytest.fixture(scope="module")
@@ -165,7 +156,7 @@ def _final_weights(run: Path) -> dict:
     return {**{f"p.{k}": v for k, v in st["pose"].items()}, **st["detector"]}
 
 
-def test_end_to_end_run_folder(tiny_data, tmp_path):
+def test_end_to_end_run_folder(tiny_data, tmp_path, tiny_config):
     from satpose.training.api import train
 
     run = tmp_path / "run"
@@ -205,7 +196,7 @@ def test_end_to_end_run_folder(tiny_data, tmp_path):
         train(tiny_data, other, tiny_config(), overwrite=True, progress=False)
 
 
-def test_exact_resume(tiny_data, tmp_path):
+def test_exact_resume(tiny_data, tmp_path, tiny_config):
     from satpose.training.loop import train_run
 
     cfg = tiny_config(**{"optim.epochs": 2, "model.pose.dropout": 0.2})
@@ -222,7 +213,7 @@ def test_exact_resume(tiny_data, tmp_path):
     assert rest.best_score == straight.best_score
 
 
-def test_nonfinite_batch_is_skipped(tiny_data, tmp_path):
+def test_nonfinite_batch_is_skipped(tiny_data, tmp_path, tiny_config):
     from satpose.training.loop import TrainingDiverged, train_run
 
     cfg = tiny_config(**{"optim.epochs": 1})
@@ -260,7 +251,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def test_ddp_two_processes_gloo(tiny_data, tmp_path):
+def test_ddp_two_processes_gloo(tiny_data, tmp_path, tiny_config):
     """torchrun-style environment, 2 CPU processes: both ranks end with the same
     weights and only rank 0 writes the run folder."""
     cfg = tiny_config(**{"optim.epochs": 1, "data.batch_size": 1})
@@ -351,14 +342,14 @@ def test_schedule_fit_to_minutes(monkeypatch):
     assert not fit.due()
 
 
-def test_paper_preset_runs_on_cpu(tiny_data, tmp_path):
+def test_paper_preset_runs_on_cpu(tiny_data, tmp_path, tiny_overrides):
     """The GPU preset's code path (AMP requested, the paper's optimiser settings) on
     CPU, with the networks shrunk: AMP is skipped off CUDA and training is float32."""
     from satpose.training.loop import train_run
 
     cfg = apply_overrides(
         load_preset("paper"),
-        {**TINY, "data.max_train_images": 4, "data.workers": 0, "optim.epochs": 1},
+        {**tiny_overrides, "data.max_train_images": 4, "data.workers": 0, "optim.epochs": 1},
     )
     assert cfg.runtime.amp
     res = train_run(tiny_data, tmp_path / "p", cfg, progress=False)

@@ -9,7 +9,7 @@ import re
 import pytest
 
 from satpose.errors import SatposeError
-from satpose.evaluation.demo import STATE_FILE, run_demo
+from satpose.workflows.demo import STATE_FILE, run_demo
 
 
 @pytest.mark.slow

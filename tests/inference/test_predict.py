@@ -17,9 +17,7 @@ from satpose.errors import SatposeError  # noqa: E402
 
 
 @pytest.fixture(scope="module")
-def trained(tmp_path_factory):
-    from test_training import tiny_config
-
+def trained(tmp_path_factory, tiny_config):
     from satpose.training.api import train
 
     base = tmp_path_factory.mktemp("pred")
@@ -59,8 +57,8 @@ def test_predict_cli_writes_kelvins_csv_and_json(trained, tmp_path):
 def test_predictor_scales_camera_to_image(trained):
     import cv2
 
-    from satpose.evaluation.predict import Predictor
     from satpose.geometry import Camera
+    from satpose.inference.predict import Predictor
 
     data, run = trained
     pred = Predictor.from_run(run, camera=Camera.speed())
@@ -74,7 +72,7 @@ def test_predictor_scales_camera_to_image(trained):
 
 
 def test_predict_bad_inputs(trained, tmp_path):
-    from satpose.evaluation.predict import Predictor, list_images
+    from satpose.inference.predict import Predictor, list_images
 
     _, run = trained
     with pytest.raises(SatposeError, match="no such file"):

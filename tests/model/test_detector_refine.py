@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from satpose.data.preprocess import crop_box
-from satpose.evaluation.predict import detect_boxes, refine_window, window_box_to_full
+from satpose.inference.predict import detect_boxes, refine_window, window_box_to_full
 from satpose.model.detector import boxes_to_normalized
 from satpose.training.torch_data import detector_window
 

@@ -1,5 +1,5 @@
 """``satpose export RUN --onnx OUT``: the run's detector and pose network as two ONNX
-files plus the metadata that :mod:`satpose.evaluation.onnx_predict` needs to run them
+files plus the metadata that :mod:`satpose.inference.onnx_predict` needs to run them
 without torch (see that module for the folder layout).
 
 Exporter: torch's ``torch.export``-based ONNX exporter (``dynamo=True``, the default
@@ -23,13 +23,13 @@ from typing import Literal
 import numpy as np
 
 from satpose.errors import SatposeError
-from satpose.evaluation.onnx_predict import (
+from satpose.fileio import atomic_path
+from satpose.inference.onnx_predict import (
     EXPORT_FILE,
     EXPORT_FORMAT,
     EXPORT_VERSION,
     POSE_PARAM,
 )
-from satpose.fileio import atomic_path
 
 Exporter = Literal["dynamo", "torchscript"]
 
@@ -87,7 +87,7 @@ def _max_diff(det, pose, folder: Path, cfg, n: int = 2, seed: int = 0) -> float:
     """Largest |ONNX Runtime - PyTorch| over both networks' outputs on random inputs."""
     import torch
 
-    from satpose.evaluation.onnx_predict import ExportInfo, OnnxPredictor
+    from satpose.inference.onnx_predict import ExportInfo, OnnxPredictor
 
     info = ExportInfo.read(folder)
     ort_pred = OnnxPredictor(info, threads=1)
@@ -113,7 +113,7 @@ def export_run(
     metadata and the training histogram; ``check`` compares ONNX Runtime with PyTorch."""
     import torch
 
-    from satpose.evaluation.predict import camera_to_dict, load_networks, run_camera
+    from satpose.inference.predict import camera_to_dict, load_networks, run_camera
     from satpose.training.config import load_config
 
     run, out = Path(run), Path(out)

@@ -16,17 +16,17 @@ import numpy as np
 import pytest
 
 from satpose.data import Label, write_split
-from satpose.evaluation import figures as F
-from satpose.evaluation.predict import camera_to_dict
-from satpose.evaluation.report import (
+from satpose.geometry import Camera, random_quaternions
+from satpose.geometry.quaternion import angle_between
+from satpose.inference.predict import camera_to_dict
+from satpose.report import figures as F
+from satpose.report.report import (
     PAPER_TABLE2,
     build_report,
     find_study,
     gallery_picks,
     tuning_section,
 )
-from satpose.geometry import Camera, random_quaternions
-from satpose.geometry.quaternion import angle_between
 from satpose.tango import KEYPOINTS
 
 CAM = Camera.speed().scaled(192, 120)

@@ -22,8 +22,8 @@ from pathlib import Path
 import numpy as np
 
 from satpose.errors import SatposeError
-from satpose.evaluation import figures as F
 from satpose.fileio import atomic_write_bytes
+from satpose.report import figures as F
 
 #: The paper's Table II: mean / median IoU, rotation error (deg), translation error (m).
 #: URSONet reports no IoU.
@@ -292,7 +292,7 @@ def gallery_picks(score: np.ndarray) -> list[tuple[str, int]]:
 def gallery_section(t: F.PerImage, locate, camera) -> Section:
     import cv2
 
-    from satpose.evaluation.overlay import Pose, draw_overlay
+    from satpose.report.overlay import Pose, draw_overlay
 
     sec = Section("Gallery: best, median and worst images by SPEED score")
     if locate is None:

@@ -9,15 +9,12 @@ from pathlib import Path
 
 import pytest
 import yaml
-from tiny_config import TINY_TRAIN
 
 pytest.importorskip("timm")
 
-TINY = {**TINY_TRAIN, "optim.epochs": 1}
-
 
 @pytest.mark.slow
-def test_two_trial_study_with_training(tmp_path: Path) -> None:
+def test_two_trial_study_with_training(tmp_path: Path, tiny_overrides) -> None:
     import optuna
     from typer.testing import CliRunner
 
@@ -34,7 +31,11 @@ def test_two_trial_study_with_training(tmp_path: Path) -> None:
             "dropout": {"key": "model.pose.dropout", "type": "float", "low": 0.0, "high": 0.3},
             "depth": {"key": "model.pose.num_encoder_layers", "type": "int", "low": 1, "high": 2},
         },
-        "objective": {"kind": "train", "preset": "quick", "overrides": TINY},
+        "objective": {
+            "kind": "train",
+            "preset": "quick",
+            "overrides": {**tiny_overrides, "optim.epochs": 1},
+        },
         "sampler": {"name": "random", "seed": 0},
         "study": {"trials": 2},
     }

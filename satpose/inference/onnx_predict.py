@@ -9,12 +9,12 @@ The export folder (``satpose export RUN --onnx OUT``) holds::
 
 Two networks rather than one graph: the detector's refinement passes
 (``refine_passes`` in the JSON) run it again on full-resolution windows about its
-box (:func:`satpose.evaluation.predict.detect_boxes`, torch-free, shared with the
+box (:func:`satpose.inference.predict.detect_boxes`, torch-free, shared with the
 PyTorch path), and between the networks the crop is cut from the full-size
 image about the detected box, with the same numpy / OpenCV functions as the PyTorch
 path (:mod:`satpose.data.preprocess`), and the network outputs are decoded with
 :mod:`satpose.model.pose_param`. This module mirrors
-:func:`satpose.evaluation.predict.infer_batch` step for step and never imports torch.
+:func:`satpose.inference.predict.infer_batch` step for step and never imports torch.
 """
 
 from __future__ import annotations
@@ -44,7 +44,7 @@ def is_export(path: str | Path) -> bool:
 
 
 def camera_from_dict(d: dict) -> Camera:
-    """A camera from ``satpose.evaluation.predict.camera_to_dict``'s fields."""
+    """A camera from ``satpose.inference.predict.camera_to_dict``'s fields."""
     return Camera.from_dict(d)
 
 
@@ -180,9 +180,9 @@ class OnnxPredictor:
 
     def infer(self, images: Sequence[np.ndarray]) -> dict[str, np.ndarray]:
         """Poses of 8-bit gray images: ``q (N, 4)``, ``r (N, 3)``, ``box (N, 4)`` and the
-        per-image ``det_ms`` / ``pose_ms`` (as :func:`~satpose.evaluation.predict.infer_batch`)."""
+        per-image ``det_ms`` / ``pose_ms`` (as :func:`~satpose.inference.predict.infer_batch`)."""
         from satpose.data.preprocess import apply_crop, crop_window, to_float
-        from satpose.evaluation.predict import decode_batch, detect_boxes
+        from satpose.inference.predict import decode_batch, detect_boxes
 
         n = len(images)
         if n == 0:
@@ -225,8 +225,8 @@ class OnnxPredictor:
         }
 
     def predict(self, images: Sequence[np.ndarray], batch_size: int = 16) -> list:
-        """:class:`~satpose.evaluation.predict.Prediction` per 8-bit gray image."""
-        from satpose.evaluation.predict import Prediction
+        """:class:`~satpose.inference.predict.Prediction` per 8-bit gray image."""
+        from satpose.inference.predict import Prediction
 
         out = []
         for s in range(0, len(images), batch_size):
@@ -263,7 +263,7 @@ def predict_files(
     (Kelvins 2019 layout) and OUT.json (boxes, timings); returns (count, written files)."""
     from tqdm.auto import tqdm
 
-    from satpose.evaluation.predict import list_images, write_predictions
+    from satpose.inference.predict import list_images, write_predictions
 
     pred = OnnxPredictor.load(export, camera=camera, threads=threads)
     if hist_match:
