@@ -28,11 +28,11 @@ import numpy as np
 def untrained_run(folder: Path, preset: str) -> Path:
     import torch
 
+    from satpose.config import load_preset
     from satpose.geometry import Camera
     from satpose.inference.predict import camera_to_dict
     from satpose.model.registry import create_detector, create_pose_net
-    from satpose.training.checkpoint import save_weights
-    from satpose.training.config import load_preset
+    from satpose.model.weights import save_weights
 
     cfg = load_preset(preset)
     torch.manual_seed(0)

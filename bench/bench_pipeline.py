@@ -49,11 +49,11 @@ def main(argv: list[str] | None = None) -> int:
     import numpy as np
     import torch
 
+    from satpose.config import apply_overrides, load_preset, parse_set
     from satpose.evaluation.evaluate import evaluate_run
     from satpose.inference.predict import Predictor
     from satpose.render import render_dataset
     from satpose.training.api import train
-    from satpose.training.config import apply_overrides, load_preset, parse_set
     from satpose.training.torch_data import read_gray
 
     out = args.out

@@ -89,7 +89,7 @@ def tiny_overrides() -> dict:
 @pytest.fixture(scope="session")
 def tiny_config():
     """``make(**extra) -> TrainConfig``: the quick preset with :data:`TINY_TRAIN` and ``extra``."""
-    from satpose.training.config import apply_overrides, load_preset
+    from satpose.config import apply_overrides, load_preset
 
     def make(**extra):
         return apply_overrides(load_preset("quick"), {**TINY_TRAIN, **extra})

@@ -41,8 +41,8 @@ def command(
     """Train on DATA into the run folder OUT (config.yaml, dataset.json, weights as
     safetensors, checkpoints/last.ckpt, history.csv, tb/). Multi-GPU: launch with
     ``torchrun --nproc-per-node N -m satpose train ...``."""
+    from satpose.config import parse_set, resolve_config
     from satpose.training.api import train
-    from satpose.training.config import parse_set, resolve_config
 
     overrides = parse_set(set_ or [])
     if device is not None:

@@ -113,8 +113,8 @@ def export_run(
     metadata and the training histogram; ``check`` compares ONNX Runtime with PyTorch."""
     import torch
 
+    from satpose.config import load_config
     from satpose.inference.predict import camera_to_dict, load_networks, run_camera
-    from satpose.training.config import load_config
 
     run, out = Path(run), Path(out)
     if not run.is_dir():

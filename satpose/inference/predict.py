@@ -125,7 +125,7 @@ def infer_batch(
 ) -> dict[str, np.ndarray]:
     """Poses of 8-bit gray images ``(H, W)`` (any sizes; ``camera`` is scaled to each).
 
-    ``cfg`` is the run's :class:`~satpose.training.config.TrainConfig`. Returns
+    ``cfg`` is the run's :class:`~satpose.config.TrainConfig`. Returns
     ``q (N, 4)``, ``r (N, 3)``, ``box (N, 4)`` (after ``model.detector.refine_passes``
     refinement passes), ``box_coarse (N, 4)`` (pass 0 alone) and per-batch ``det_ms``/``pose_ms``
     (wall time of each stage including pre/post-processing, divided by N).
@@ -215,7 +215,7 @@ def run_camera(run: Path) -> Camera:
 def load_networks(run: Path, cfg, device):
     """The best detector and pose network of a run, in eval mode on ``device``."""
     from satpose.model.registry import create_detector, create_pose_net
-    from satpose.training.checkpoint import load_state_dict_checked, load_weights
+    from satpose.model.weights import load_state_dict_checked, load_weights
 
     run = Path(run)
     nets = []
@@ -246,7 +246,7 @@ class Predictor:
     def from_run(
         cls, run: Path, *, device: str = "cpu", camera: Camera | None = None, matcher=None
     ) -> Predictor:
-        from satpose.training.config import load_config
+        from satpose.config import load_config
 
         run = Path(run)
         if not run.is_dir():

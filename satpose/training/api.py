@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from satpose.training.config import TrainConfig
+from satpose.config import TrainConfig
 from satpose.training.loop import TrainingDiverged, TrainResult, train_run
 
 __all__ = ["TrainResult", "TrainingDiverged", "train"]

@@ -32,11 +32,12 @@ from typing import Any
 import numpy as np
 import torch
 
+from satpose.config import TrainConfig, load_config
 from satpose.data.labels import atomic_write_text
 from satpose.data.layout import Dataset
 from satpose.errors import SatposeError
+from satpose.model import weights
 from satpose.training import checkpoint as ckpt
-from satpose.training.config import TrainConfig, load_config
 from satpose.training.distributed import (
     DistInfo,
     ResumableSampler,
@@ -531,13 +532,13 @@ def train_run(
 
     def save_best() -> None:
         if info.is_main:
-            ckpt.save_weights(
+            weights.save_weights(
                 out / "pose.safetensors",
                 pose_m.state_dict(),
                 kind="pose",
                 config=cfg.model.pose.model_dump(mode="json"),
             )
-            ckpt.save_weights(
+            weights.save_weights(
                 out / "detector.safetensors",
                 det_m.state_dict(),
                 kind="detector",

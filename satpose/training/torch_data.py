@@ -26,6 +26,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from satpose.config import AugmentConfig, TrainConfig
 from satpose.data.labels import Label
 from satpose.data.preprocess import (
     CropTransform,
@@ -42,7 +43,6 @@ from satpose.geometry import Camera, bbox_of_points, project_points
 from satpose.model.detector import boxes_to_normalized, detector_input
 from satpose.model.pose_param import encode_pose
 from satpose.tango import KEYPOINTS
-from satpose.training.config import AugmentConfig, TrainConfig
 
 
 def read_gray(path: Path) -> np.ndarray:

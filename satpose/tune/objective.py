@@ -23,8 +23,8 @@ def train_score_fn(obj: TrainObjective, space: dict[str, ParamSpec], data: Path)
     the score is the run's best validation SPEED score."""
 
     def score(params: dict[str, Any], run_dir: Path) -> float:
+        from satpose.config import resolve_config
         from satpose.training.api import train
-        from satpose.training.config import resolve_config
 
         overrides = {**obj.overrides, **to_overrides(params, space)}
         cfg = resolve_config(obj.preset, obj.config, overrides)

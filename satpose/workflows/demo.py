@@ -167,8 +167,8 @@ def run_demo(
         _write_contact_sheet(data, sheet)
 
     if "train" not in done:
+        from satpose.config import apply_overrides, load_preset
         from satpose.training.api import train
-        from satpose.training.config import apply_overrides, load_preset
 
         cfg = apply_overrides(load_preset("quick"), size.overrides)
         left = TOTAL_MINUTES - RESERVE_MINUTES - (time.monotonic() - t0) / 60.0

@@ -33,10 +33,10 @@ CAM = Camera.speed().scaled(240, 150)
 def make_untrained_run(folder: Path, seed: int = 0) -> Path:
     """A run folder with randomly initialised tiny networks (weights need not be trained
     for PyTorch and ONNX Runtime to have to agree)."""
+    from satpose.config import apply_overrides, load_preset
     from satpose.data.preprocess import HistogramMatcher
     from satpose.model.registry import create_detector, create_pose_net
-    from satpose.training.checkpoint import save_weights
-    from satpose.training.config import apply_overrides, load_preset
+    from satpose.model.weights import save_weights
 
     cfg = apply_overrides(load_preset("quick"), TINY)
     torch.manual_seed(seed)

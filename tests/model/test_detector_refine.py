@@ -140,9 +140,9 @@ def test_train_items_mix_windows_and_whole_images(tmp_path):
     (target inside, consistent with the window) for about that share of items."""
     import cv2
 
+    from satpose.config import apply_overrides, load_preset
     from satpose.data.labels import Label
     from satpose.geometry import Camera
-    from satpose.training.config import apply_overrides, load_preset
     from satpose.training.torch_data import PoseTrainDataset
 
     cam = Camera(400.0, 400.0, 159.5, 99.5, 320, 200)

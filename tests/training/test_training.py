@@ -19,16 +19,17 @@ import pytest
 torch = pytest.importorskip("torch")
 pytest.importorskip("timm")
 
-from satpose.data.example import write_example_dataset  # noqa: E402
-from satpose.errors import SatposeError  # noqa: E402
-from satpose.training import checkpoint as ckpt  # noqa: E402
-from satpose.training.config import (  # noqa: E402
+from satpose.config import (  # noqa: E402
     apply_overrides,
     load_config,
     load_preset,
     parse_set,
     resolve_config,
 )
+from satpose.data.example import write_example_dataset  # noqa: E402
+from satpose.errors import SatposeError  # noqa: E402
+from satpose.model import weights as W  # noqa: E402
+from satpose.training import checkpoint as ckpt  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -105,21 +106,21 @@ def test_apply_overrides_and_parse_set():
 def test_weights_round_trip_and_errors(tmp_path):
     net = torch.nn.Linear(3, 2)
     p = tmp_path / "pose.safetensors"
-    ckpt.save_weights(p, net.state_dict(), kind="pose", config={"a": 1})
-    state, conf = ckpt.load_weights(p, kind="pose")
+    W.save_weights(p, net.state_dict(), kind="pose", config={"a": 1})
+    state, conf = W.load_weights(p, kind="pose")
     assert conf == {"a": 1} and torch.equal(state["weight"], net.weight)
     with pytest.raises(SatposeError, match="expected 'detector'"):
-        ckpt.load_weights(p, kind="detector")
+        W.load_weights(p, kind="detector")
     p.write_bytes(p.read_bytes()[:40])
     with pytest.raises(SatposeError, match="safetensors"):
-        ckpt.load_weights(p, kind="pose")
+        W.load_weights(p, kind="pose")
     from safetensors.torch import save_file
 
     save_file({"x": torch.zeros(2)}, str(tmp_path / "foreign.safetensors"))
     with pytest.raises(SatposeError, match="not a satpose weights file"):
-        ckpt.load_weights(tmp_path / "foreign.safetensors", kind="pose")
+        W.load_weights(tmp_path / "foreign.safetensors", kind="pose")
     with pytest.raises(SatposeError, match="do not fit"):
-        ckpt.load_state_dict_checked(torch.nn.Linear(4, 2), state, p)
+        W.load_state_dict_checked(torch.nn.Linear(4, 2), state, p)
 
 
 class _Evil:
@@ -265,7 +266,7 @@ def test_ddp_two_processes_gloo(tiny_data, tmp_path, tiny_config):
             from pathlib import Path
             torch.set_num_threads(1)
             import torch.distributed as dist
-            from satpose.training.config import load_config
+            from satpose.config import load_config
             from satpose.training import loop
             data, out, cfg_file, dump = map(Path, sys.argv[1:5])
             res = loop.train_run(data, out, load_config(cfg_file), progress=False)

@@ -19,8 +19,8 @@ def test_two_trial_study_with_training(tmp_path: Path, tiny_overrides) -> None:
     from typer.testing import CliRunner
 
     from satpose.cli import app
+    from satpose.config import load_config
     from satpose.data.example import write_example_dataset
-    from satpose.training.config import load_config
 
     data = write_example_dataset(
         tmp_path / "ds", layout="speedplus", n_train=4, n_test=2, size=(128, 80)
