@@ -36,8 +36,10 @@ def bench_segmentation(n: int) -> None:
     """Mask IoU and box IoU of ``segment_spacecraft`` against rendered truth."""
     import numpy as np
 
-    from satpose.data.preprocess import mask_bbox, segment_spacecraft
+    from satpose.data.boxes import mask_bbox
+    from satpose.data.preprocess import segment_spacecraft
     from satpose.geometry import Camera
+    from satpose.metrics import bbox_iou
     from satpose.render.renderer import Renderer
     from satpose.render.scene import sample_pose, sample_scene
 
@@ -58,10 +60,7 @@ def bench_segmentation(n: int) -> None:
             if a is None or b is None:
                 box_ious.append(0.0)
                 continue
-            iw = max(0.0, min(a[2], b[2]) - max(a[0], b[0]) + 1)
-            ih = max(0.0, min(a[3], b[3]) - max(a[1], b[1]) + 1)
-            area = lambda z: (z[2] - z[0] + 1) * (z[3] - z[1] + 1)  # noqa: E731
-            box_ious.append(iw * ih / (area(a) + area(b) - iw * ih))
+            box_ious.append(float(bbox_iou(np.asarray(a), np.asarray(b))))
         print(
             f"segmentation {name:5s} background, {n} images 480x300: mask IoU mean "
             f"{np.mean(ious):.3f} median {np.median(ious):.3f}; box IoU mean "

@@ -84,9 +84,10 @@ def main() -> None:
 
     import torch
 
+    from satpose.data.images import list_images, read_gray
     from satpose.inference.export import export_run
-    from satpose.inference.onnx_predict import OnnxPredictor, read_gray
-    from satpose.inference.predict import Predictor, list_images
+    from satpose.inference.onnx_predict import OnnxPredictor
+    from satpose.inference.predict import Predictor
 
     torch.set_num_threads(args.threads)
     torch.set_num_interop_threads(1)

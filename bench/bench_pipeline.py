@@ -50,11 +50,11 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     from satpose.config import apply_overrides, load_preset, parse_set
+    from satpose.data.images import read_gray
     from satpose.evaluation.evaluate import evaluate_run
     from satpose.inference.predict import Predictor
     from satpose.render import render_dataset
     from satpose.training.api import train
-    from satpose.training.torch_data import read_gray
 
     out = args.out
     out.mkdir(parents=True, exist_ok=True)

@@ -49,10 +49,10 @@ def command(
 
     from tqdm.auto import tqdm
 
+    from satpose.data.images import list_images, read_gray
     from satpose.evaluation.evaluate import train_matcher
     from satpose.geometry import Camera
-    from satpose.inference.predict import Predictor, list_images, write_predictions
-    from satpose.training.torch_data import read_gray
+    from satpose.inference.predict import Predictor, write_predictions
 
     cam = Camera.from_name(camera) if camera is not None else None
     matcher = train_matcher(run) if hist_match else None

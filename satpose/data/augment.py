@@ -14,7 +14,14 @@ from dataclasses import dataclass
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
-from satpose.geometry import Camera, multiply, project_points, quat_from_axis_angle
+from satpose.data.boxes import mask_bbox
+from satpose.geometry import (
+    Camera,
+    bbox_of_points,
+    multiply,
+    project_points,
+    quat_from_axis_angle,
+)
 from satpose.tango import KEYPOINTS
 
 # --------------------------------------------------------------------------- photometric
@@ -184,17 +191,12 @@ def rotate_in_plane(
     c, s = np.cos(theta), np.sin(theta)
     r2 = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ np.asarray(r, dtype=np.float64)
     kp = project_points(keypoints_body, q2, r2, camera)
-    mask2 = None
+    mask2, box = None, None
     if mask is not None:
         m8 = np.asarray(mask).astype(np.uint8)
         mask2 = cv2.warpAffine(m8, A, (w, h), flags=cv2.INTER_NEAREST, borderValue=0) > 0
-        from satpose.data.preprocess import mask_bbox
-
-        bbox = mask_bbox(mask2)
-        if bbox is None:
-            bbox = np.concatenate([np.nanmin(kp, 0), np.nanmax(kp, 0)])
-    else:
-        bbox = np.concatenate([np.nanmin(kp, 0), np.nanmax(kp, 0)])
+        box = mask_bbox(mask2)
+    bbox = np.asarray(box) if box is not None else bbox_of_points(kp)
     return RotatedSample(img2, q2, r2, bbox, kp, mask2)
 
 

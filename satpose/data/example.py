@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from satpose.data.boxes import mask_bbox
 from satpose.data.labels import Label, Layout
 from satpose.data.layout import default_camera, split_paths, write_camera, write_split
 from satpose.geometry import (
@@ -92,12 +93,9 @@ def _example_label(
     name: str, q: np.ndarray, r: np.ndarray, camera: Camera, mask_rel: str, mask: np.ndarray
 ) -> Label:
     uv = project_points(KEYPOINTS, q, r, camera)
-    ys, xs = np.nonzero(mask)
-    bbox = (
-        [float(xs.min()), float(ys.min()), float(xs.max()), float(ys.max())]
-        if xs.size
-        else bbox_of_points(uv).tolist()
-    )
+    bbox = mask_bbox(mask)
+    if bbox is None:
+        bbox = bbox_of_points(uv).tolist()
     inside = (uv[:, 0] >= -0.5) & (uv[:, 0] <= camera.width - 0.5)
     inside &= (uv[:, 1] >= -0.5) & (uv[:, 1] <= camera.height - 0.5)
     extra = {

@@ -24,6 +24,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 
+from satpose.data.images import is_image_file
 from satpose.data.labels import Label, Layout, atomic_write_text, read_labels, write_labels
 from satpose.errors import SatposeError
 from satpose.geometry import Camera
@@ -32,7 +33,6 @@ SPEED_SPLITS = ("train", "test", "real", "real_test")
 SPEEDPLUS_SPLITS = ("synthetic/train", "synthetic/validation", "lightbox/test", "sunlamp/test")
 SPEEDPLUS_DOMAINS = ("synthetic", "lightbox", "sunlamp")
 CAMERA_FILE = "camera.json"
-IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff")
 _SHORT_ALIASES = {"val": "validation", "valid": "validation"}
 
 
@@ -177,7 +177,7 @@ def _first_image_size(root: Path, layout: Layout, names: list[str]) -> tuple[int
         if not paths.image_dir.is_dir():
             continue
         for f in sorted(paths.image_dir.iterdir())[:5]:
-            if f.suffix.lower() in IMAGE_SUFFIXES:
+            if is_image_file(f):
                 img = cv2.imread(str(f), cv2.IMREAD_UNCHANGED)
                 if img is not None:
                     return int(img.shape[1]), int(img.shape[0])

@@ -77,11 +77,12 @@ def evaluate_run(
     ``metrics.json`` under ``out`` (default ``RUN/eval/<split>/``)."""
     from tqdm.auto import tqdm
 
+    from satpose.data.boxes import label_box_at
+    from satpose.data.images import read_gray
     from satpose.data.labels import atomic_write_text
     from satpose.data.layout import Dataset
     from satpose.inference.predict import Predictor
     from satpose.metrics import per_image_table, summarize, write_per_image_csv
-    from satpose.training.torch_data import label_box, read_gray
 
     run, data = Path(run), Path(data)
     ds = Dataset.open(data)
@@ -103,11 +104,7 @@ def evaluate_run(
                 box.append(p.box)
                 ms.append(p.timings["detector_ms"] + p.timings["pose_ms"])
             for lb, im in zip(chunk, imgs, strict=True):
-                b = label_box(lb, ds.camera)
-                if ds.camera.size != (im.shape[1], im.shape[0]):
-                    sx, sy = im.shape[1] / ds.camera.width, im.shape[0] / ds.camera.height
-                    b = b * np.array([sx, sy, sx, sy])
-                gt_box.append(b)
+                gt_box.append(label_box_at(lb, ds.camera, (im.shape[1], im.shape[0])))
             bar.update(len(chunk))
     rows = per_image_table(
         [lb.filename for lb in labels],

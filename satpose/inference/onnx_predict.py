@@ -240,14 +240,6 @@ class OnnxPredictor:
         return out
 
 
-def read_gray(path: Path) -> np.ndarray:
-    """An 8-bit grayscale image; SatposeError naming the file when it cannot be read."""
-    img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-    if img is None:
-        raise SatposeError(f"{path}: cannot read image (missing or not an image)")
-    return img
-
-
 def predict_files(
     export: str | Path,
     images: Sequence[Path],
@@ -263,7 +255,8 @@ def predict_files(
     (Kelvins 2019 layout) and OUT.json (boxes, timings); returns (count, written files)."""
     from tqdm.auto import tqdm
 
-    from satpose.inference.predict import list_images, write_predictions
+    from satpose.data.images import list_images, read_gray
+    from satpose.inference.predict import write_predictions
 
     pred = OnnxPredictor.load(export, camera=camera, threads=threads)
     if hist_match:

@@ -20,8 +20,6 @@ import numpy as np
 from satpose.errors import SatposeError
 from satpose.geometry import Camera
 
-IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
-
 
 @dataclass
 class Prediction:
@@ -182,22 +180,6 @@ def infer_batch(
         "det_ms": np.full(n, 1e3 * (t1 - t0) / n),
         "pose_ms": np.full(n, 1e3 * (t2 - t1) / n),
     }
-
-
-def list_images(paths: Sequence[Path]) -> list[Path]:
-    """Image files from files and folders (folders: their images, sorted by name)."""
-    out: list[Path] = []
-    for p in map(Path, paths):
-        if p.is_dir():
-            found = sorted(f for f in p.iterdir() if f.suffix.lower() in IMAGE_SUFFIXES)
-            if not found:
-                raise SatposeError(f"{p}: folder holds no images ({', '.join(IMAGE_SUFFIXES)})")
-            out.extend(found)
-        elif p.is_file():
-            out.append(p)
-        else:
-            raise SatposeError(f"{p}: no such file or folder")
-    return out
 
 
 def run_camera(run: Path) -> Camera:

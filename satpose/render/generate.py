@@ -21,6 +21,7 @@ from typing import Literal
 
 import numpy as np
 
+from satpose.data.boxes import mask_bbox
 from satpose.data.labels import (
     Label,
     atomic_write_text,
@@ -167,16 +168,6 @@ def shard_jobs(jobs: list[Job], shard: tuple[int, int] | None) -> list[Job]:
 # -- one image --------------------------------------------------------------------------
 def _part_path(root: Path, job: Job) -> Path:
     return root / STATE_DIR / "parts" / job.split / (PurePosixPath(job.filename).stem + ".json")
-
-
-def mask_bbox(mask: np.ndarray) -> list[float] | None:
-    """Box ``[x_min, y_min, x_max, y_max]`` enclosing the mask's pixels: their outer
-    edges, i.e. pixel centres +- 0.5 (None for an empty mask)."""
-    rows = np.flatnonzero(mask.any(axis=1))
-    cols = np.flatnonzero(mask.any(axis=0))
-    if rows.size == 0:
-        return None
-    return [cols[0] - 0.5, rows[0] - 0.5, cols[-1] + 0.5, rows[-1] + 0.5]
 
 
 def _render_job(renderer, plan: Plan, job: Job) -> Label:
@@ -409,4 +400,4 @@ def render_dataset(
     return out
 
 
-__all__ = ["Job", "Plan", "make_plan", "mask_bbox", "merge", "render_dataset", "shard_jobs"]
+__all__ = ["Job", "Plan", "make_plan", "merge", "render_dataset", "shard_jobs"]

@@ -142,9 +142,8 @@ def build_matcher(ds: Dataset, name: str | None, n: int = 64):
     """A :class:`HistogramMatcher` to the images of split ``name`` (or a folder)."""
     if not name:
         return None
+    from satpose.data.images import list_images, read_gray
     from satpose.data.preprocess import HistogramMatcher
-    from satpose.inference.predict import list_images
-    from satpose.training.torch_data import read_gray
 
     if Path(name).is_dir():
         paths = list_images([Path(name)])[:n]
@@ -285,9 +284,10 @@ def validate(detector, pose_net, val_labels, val_split, camera, cfg, device, mat
     summary also holds ``mean_iou_coarse``, the mean IoU of the detector's first
     (downscaled whole-image) pass alone, to judge its refinement passes.
     """
+    from satpose.data.boxes import label_box_at
+    from satpose.data.images import read_gray
     from satpose.inference.predict import infer_batch
     from satpose.metrics import bbox_iou, per_image_table, summarize
-    from satpose.training.torch_data import label_box, read_gray
 
     detector.eval()
     pose_net.eval()
@@ -312,12 +312,7 @@ def validate(detector, pose_net, val_labels, val_split, camera, cfg, device, mat
             boxes.append(res["box"])
             coarse.append(res["box_coarse"])
             for lb, im in zip(chunk, imgs, strict=True):
-                b = label_box(lb, camera)
-                h, w = im.shape
-                if camera.size != (w, h):
-                    sx, sy = w / camera.width, h / camera.height
-                    b = b * np.array([sx, sy, sx, sy])
-                gt_boxes.append(b)
+                gt_boxes.append(label_box_at(lb, camera, (im.shape[1], im.shape[0])))
     finally:
         detector.train()
         pose_net.train()
@@ -491,7 +486,7 @@ def train_run(
             "hist_match_target": cfg.data.hist_match_target,
         }
         atomic_write_text(out / "dataset.json", json.dumps(record, indent=2) + "\n")
-        from satpose.training.torch_data import read_gray
+        from satpose.data.images import read_gray
 
         train_hist = build_train_histogram(
             [train_split.image_path(lb) for lb in train_labels[:64]], read_gray

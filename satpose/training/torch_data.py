@@ -27,6 +27,8 @@ import torch
 from torch.utils.data import Dataset
 
 from satpose.config import AugmentConfig, TrainConfig
+from satpose.data.boxes import label_box_at
+from satpose.data.images import read_gray
 from satpose.data.labels import Label
 from satpose.data.preprocess import (
     CropTransform,
@@ -39,33 +41,9 @@ from satpose.data.preprocess import (
     to_float,
 )
 from satpose.errors import SatposeError
-from satpose.geometry import Camera, bbox_of_points, project_points
+from satpose.geometry import Camera
 from satpose.model.detector import boxes_to_normalized, detector_input
 from satpose.model.pose_param import encode_pose
-from satpose.tango import KEYPOINTS
-
-
-def read_gray(path: Path) -> np.ndarray:
-    """An 8-bit grayscale image; SatposeError naming the file when it cannot be read."""
-    import cv2
-
-    img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-    if img is None:
-        raise SatposeError(f"{path}: cannot read image (missing or not an image)")
-    return img
-
-
-def label_box(label: Label, camera: Camera) -> np.ndarray:
-    """The label's true box: ``extra["bbox"]`` if present, else the box of the
-    projected Tango keypoints (clipped to the image)."""
-    if "bbox" in label.extra:
-        return np.asarray(label.extra["bbox"], dtype=np.float64).reshape(4)
-    if not label.has_pose:
-        raise SatposeError(f"{label.filename}: no bbox and no pose to derive one from")
-    uv = project_points(KEYPOINTS, label.q, label.r, camera)
-    b = bbox_of_points(uv)
-    lim = np.array([camera.width - 1, camera.height - 1] * 2, dtype=np.float64)
-    return np.clip(b, 0.0, lim)
 
 
 def detector_window(
@@ -164,10 +142,10 @@ class PoseTrainDataset(Dataset):
         if self.matcher is not None:
             img = self.matcher(img)
         h, w = img.shape
-        cam, box = self.camera, label_box(label, self.camera)
-        if cam.size != (w, h):  # labels and camera are in the dataset's image size
-            sx, sy = w / cam.width, h / cam.height
-            cam, box = cam.scaled(w, h), box * np.array([sx, sy, sx, sy])
+        # labels and camera are in the dataset's image size
+        cam, box = self.camera, label_box_at(label, self.camera, (w, h))
+        if cam.size != (w, h):
+            cam = cam.scaled(w, h)
         d = self.cfg.data
         q_lab, r_lab = label.q, label.r
         aug = d.augment

@@ -150,7 +150,8 @@ def test_rotation_box_from_mask_and_errors() -> None:
         mask.astype(np.float32), q, r, camera, np.random.default_rng(0), mask=mask
     )
     ys, xs = np.nonzero(out.mask)
-    np.testing.assert_allclose(out.bbox, [xs.min(), ys.min(), xs.max(), ys.max()])
+    edges = [xs.min() - 0.5, ys.min() - 0.5, xs.max() + 0.5, ys.max() + 0.5]
+    np.testing.assert_allclose(out.bbox, edges)
     hull_box = np.concatenate([out.keypoints.min(0), out.keypoints.max(0)])
     assert np.all(np.abs(out.bbox - hull_box) < 2.0)
     with pytest.raises(ValueError, match="camera"):

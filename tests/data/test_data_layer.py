@@ -332,10 +332,10 @@ def test_example_poses_are_in_frame_and_labels_consistent(tmp_path: Path) -> Non
         uv = project_points(KEYPOINTS, lb.q, lb.r, ds.camera)
         assert np.allclose(uv, lb.extra["keypoints"])
         x0, y0, x1, y1 = lb.extra["bbox"]
-        assert 0 <= x0 < x1 <= 239 and 0 <= y0 < y1 <= 149
+        assert -0.5 <= x0 < x1 <= 239.5 and -0.5 <= y0 < y1 <= 149.5
         mask = cv2.imread(str(root / lb.extra["mask"]), cv2.IMREAD_GRAYSCALE)
-        ys, xs = np.nonzero(mask)
-        assert [xs.min(), ys.min(), xs.max(), ys.max()] == [x0, y0, x1, y1]
+        ys, xs = np.nonzero(mask)  # the box is the outer edges of the mask's pixels
+        assert [xs.min() - 0.5, ys.min() - 0.5, xs.max() + 0.5, ys.max() + 0.5] == [x0, y0, x1, y1]
 
 
 @pytest.mark.parametrize(

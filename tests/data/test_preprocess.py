@@ -8,6 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from satpose.data.boxes import mask_bbox
 from satpose.data.preprocess import (
     CropTransform,
     HistogramMatcher,
@@ -17,7 +18,6 @@ from satpose.data.preprocess import (
     crop_window,
     gaussian_blur,
     histogram_match,
-    mask_bbox,
     segment_spacecraft,
     synthetic_camera_effects,
     to_float,
@@ -165,8 +165,7 @@ def test_segment_synthetic_polygon_on_black() -> None:
     iou = (m & (truth > 0)).sum() / (m | (truth > 0)).sum()
     assert iou > 0.9
     b = mask_bbox(m)
-    assert b is not None and np.all(np.abs(b - [190, 100, 290, 200]) <= 3)
-    assert mask_bbox(np.zeros((5, 5), bool)) is None
+    assert b is not None and np.all(np.abs(np.asarray(b) - [189.5, 99.5, 290.5, 200.5]) <= 3)
 
 
 def _renderer():

@@ -72,7 +72,8 @@ def test_predictor_scales_camera_to_image(trained):
 
 
 def test_predict_bad_inputs(trained, tmp_path):
-    from satpose.inference.predict import Predictor, list_images
+    from satpose.data.images import list_images
+    from satpose.inference.predict import Predictor
 
     _, run = trained
     with pytest.raises(SatposeError, match="no such file"):

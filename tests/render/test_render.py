@@ -253,7 +253,7 @@ def test_lightbox_is_a_different_domain(speedplus_dataset):
 
 # -- datasets -----------------------------------------------------------------------------
 def test_labels_agree_with_masks_and_boxes(speed_dataset):
-    from satpose.render.generate import mask_bbox
+    from satpose.data.boxes import mask_bbox
 
     ds = Dataset.open(speed_dataset)
     assert ds.split_names() == ["train", "test"]
@@ -445,7 +445,7 @@ def test_shards_are_disjoint_and_cover_everything(n_jobs, n_shards):
 @settings(max_examples=60, deadline=None)
 @given(st.integers(0, 2**31 - 1))
 def test_mask_bbox_encloses_exactly_the_mask_pixels(seed):
-    from satpose.render.generate import mask_bbox
+    from satpose.data.boxes import mask_bbox
 
     rng = np.random.default_rng(seed)
     mask = rng.random((int(rng.integers(1, 30)), int(rng.integers(1, 30)))) < rng.random() * 0.2
