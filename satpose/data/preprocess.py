@@ -1,12 +1,8 @@
 """Image preprocessing shared by training and inference (paper IV.B).
 
 Pure numpy / OpenCV functions: 8-bit gray to float, the paper's blur and white
-noise, background segmentation, the aspect-keeping crop with its exact affine
-map, and histogram matching to a target domain.
-
-Pixel convention (see the conventions): pixel centres at integer coordinates, so
-pixel ``i`` covers ``[i - 0.5, i + 0.5]``; a crop window is given by its continuous
-edges in full-image pixels.
+noise, background segmentation and histogram matching to a target domain. The
+aspect-keeping crop and its affine map are :mod:`satpose.geometry.crop`'s.
 """
 
 from __future__ import annotations
@@ -15,6 +11,15 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+
+# The crop windows and their resampling live in satpose.geometry.crop (re-exported).
+from satpose.geometry.crop import (  # noqa: F401
+    CropBox,
+    CropTransform,
+    apply_crop,
+    crop_box,
+    crop_window,
+)
 
 # --------------------------------------------------------------------------- intensity
 
@@ -138,163 +143,6 @@ def segment_spacecraft(
     if f < 1.0:
         m = cv2.resize(m.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST).astype(bool)
     return m
-
-
-# --------------------------------------------------------------------------- crop
-
-
-@dataclass(frozen=True)
-class CropTransform:
-    """A crop window in full-image pixels and its map to network-input pixels.
-
-    ``x0, y0`` are the continuous left/top edges of the window, ``width`` x
-    ``height`` its size in full-image pixels, with ``width / height == out_w /
-    out_h`` (the aspect ratio of the network input is kept, so the map is a
-    uniform scale plus a shift). A full-image pixel ``(u, v)`` lands at crop
-    pixel ``((u - x0) * s - 0.5, (v - y0) * s - 0.5)`` with ``s = out_w / width``.
-    """
-
-    x0: float
-    y0: float
-    width: float
-    height: float
-    out_w: int
-    out_h: int
-
-    @property
-    def scale(self) -> float:
-        """Crop pixels per full-image pixel."""
-        return self.out_w / self.width
-
-    @property
-    def center(self) -> np.ndarray:
-        """Window centre in full-image pixel coordinates."""
-        return np.array([self.x0 + 0.5 * self.width - 0.5, self.y0 + 0.5 * self.height - 0.5])
-
-    @property
-    def matrix(self) -> np.ndarray:
-        """2x3 affine map full-image pixel -> crop pixel."""
-        s = self.scale
-        return np.array([[s, 0.0, (0.5 - self.x0) * s - 0.5], [0.0, s, (0.5 - self.y0) * s - 0.5]])
-
-    @property
-    def inverse_matrix(self) -> np.ndarray:
-        """2x3 affine map crop pixel -> full-image pixel."""
-        s = self.scale
-        return np.array(
-            [[1 / s, 0.0, self.x0 + 0.5 / s - 0.5], [0.0, 1 / s, self.y0 + 0.5 / s - 0.5]]
-        )
-
-    def to_crop(self, uv: np.ndarray) -> np.ndarray:
-        """Full-image pixels ``(..., 2)`` to crop pixels."""
-        uv = np.asarray(uv, dtype=np.float64)
-        return (uv + 0.5 - np.array([self.x0, self.y0])) * self.scale - 0.5
-
-    def to_full(self, uv: np.ndarray) -> np.ndarray:
-        """Crop pixels ``(..., 2)`` to full-image pixels."""
-        uv = np.asarray(uv, dtype=np.float64)
-        return (uv + 0.5) / self.scale + np.array([self.x0, self.y0]) - 0.5
-
-    def as_array(self) -> np.ndarray:
-        """(x0, y0, width, height, out_w, out_h) as float64 (for batching)."""
-        return np.array([self.x0, self.y0, self.width, self.height, self.out_w, self.out_h], float)
-
-    @classmethod
-    def from_array(cls, a: np.ndarray) -> CropTransform:
-        a = np.asarray(a, dtype=np.float64)
-        return cls(float(a[0]), float(a[1]), float(a[2]), float(a[3]), int(a[4]), int(a[5]))
-
-    @classmethod
-    def full_image(cls, width: int, height: int, out_w: int, out_h: int) -> CropTransform:
-        """The smallest aspect-keeping window holding the whole image, centred."""
-        return crop_window(
-            np.array([-0.5, -0.5, width - 0.5, height - 0.5]), (out_w, out_h), scale=1.0
-        )
-
-
-#: The brief's second name for the same thing.
-CropBox = CropTransform
-
-
-def crop_window(
-    box: np.ndarray,
-    out_size: tuple[int, int],
-    scale: float = 1.25,
-    jitter: tuple[float, float] | None = None,
-    rng: np.random.Generator | None = None,
-) -> CropTransform:
-    """The square-ish window about a box, with the network input's aspect ratio.
-
-    ``box`` is (x_min, y_min, x_max, y_max) in full-image pixels, ``out_size`` the
-    network input ``(width, height)``. The window is ``scale`` times the box's
-    larger side (measured in the input's aspect) and centred on the box.
-    ``jitter = (shift, zoom)`` moves the centre by up to ``shift`` window sizes and
-    multiplies the size by a factor in ``[1/(1+zoom), 1+zoom]`` (log-uniform),
-    drawn from ``rng``: the training-time stand-in for detector errors.
-    """
-    x_min, y_min, x_max, y_max = (float(v) for v in np.asarray(box, dtype=np.float64)[:4])
-    out_w, out_h = int(out_size[0]), int(out_size[1])
-    aspect = out_w / out_h
-    bw, bh = max(x_max - x_min, 1.0), max(y_max - y_min, 1.0)
-    w = scale * max(bw, bh * aspect)
-    cx, cy = 0.5 * (x_min + x_max), 0.5 * (y_min + y_max)
-    if jitter is not None:
-        rng = np.random.default_rng() if rng is None else rng
-        shift, zoom = jitter
-        w *= float(np.exp(rng.uniform(-np.log1p(zoom), np.log1p(zoom))))
-        cx += float(rng.uniform(-shift, shift)) * w
-        cy += float(rng.uniform(-shift, shift)) * w / aspect
-    h = w / aspect
-    # Centre (cx, cy) is a pixel coordinate; the window's continuous left edge is
-    # half a width to the left of it, plus the half pixel of the convention.
-    return CropTransform(cx + 0.5 - 0.5 * w, cy + 0.5 - 0.5 * h, w, h, out_w, out_h)
-
-
-def apply_crop(
-    img: np.ndarray, crop: CropTransform, out_size: tuple[int, int] | None = None
-) -> np.ndarray:
-    """Cut ``crop`` out of ``img`` and resize it to ``(out_w, out_h)``.
-
-    Outside the image is padded with 0. When the window is shrunk by 2x or more,
-    the covered region is first area-averaged by the integer factor (exact in the
-    pixel-centre convention) so that the bilinear warp does not alias.
-    """
-    out_w, out_h = (crop.out_w, crop.out_h) if out_size is None else out_size
-    if (out_w, out_h) != (crop.out_w, crop.out_h):
-        crop = CropTransform(crop.x0, crop.y0, crop.width, crop.height, out_w, out_h)
-    img = np.asarray(img)
-    M = crop.matrix
-    k = int(np.floor(1.0 / crop.scale))
-    if k >= 2:
-        h, w = img.shape[:2]
-        # integer region of the source that the window touches, with a margin
-        c0 = max(0, int(np.floor(crop.x0)) - k)
-        r0 = max(0, int(np.floor(crop.y0)) - k)
-        c1 = min(w, int(np.ceil(crop.x0 + crop.width)) + k)
-        r1 = min(h, int(np.ceil(crop.y0 + crop.height)) + k)
-        if c1 - c0 >= k and r1 - r0 >= k:
-            c1 = c0 + (c1 - c0) // k * k
-            r1 = r0 + (r1 - r0) // k * k
-            roi = img[r0:r1, c0:c1]
-            small = cv2.resize(roi, ((c1 - c0) // k, (r1 - r0) // k), interpolation=cv2.INTER_AREA)
-            # small pixel j has its centre at source pixel c0 + j k + (k - 1) / 2
-            A = np.array([[k, 0.0, c0 + (k - 1) / 2], [0.0, k, r0 + (k - 1) / 2]])
-            M = np.concatenate([M[:, :2] @ A[:, :2], (M[:, :2] @ A[:, 2] + M[:, 2])[:, None]], 1)
-            img = small
-    return cv2.warpAffine(
-        img,
-        M,
-        (out_w, out_h),
-        flags=cv2.INTER_LINEAR,
-        borderMode=cv2.BORDER_CONSTANT,
-        borderValue=0,
-    )
-
-
-def crop_box(box: np.ndarray, crop: CropTransform) -> np.ndarray:
-    """A full-image box (x_min, y_min, x_max, y_max) in crop pixels."""
-    b = np.asarray(box, dtype=np.float64)
-    return np.concatenate([crop.to_crop(b[..., :2]), crop.to_crop(b[..., 2:])], axis=-1)
 
 
 # --------------------------------------------------------------------------- histograms

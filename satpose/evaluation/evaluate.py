@@ -14,8 +14,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from satpose.errors import SatposeError
 
 #: Splits tried, in order, when none is named.
@@ -75,14 +73,11 @@ def evaluate_run(
 ) -> EvalResult:
     """Score run ``run`` on a split of dataset ``data``; writes ``per_image.csv`` and
     ``metrics.json`` under ``out`` (default ``RUN/eval/<split>/``)."""
-    from tqdm.auto import tqdm
-
-    from satpose.data.boxes import label_box_at
-    from satpose.data.images import read_gray
     from satpose.data.labels import atomic_write_text
     from satpose.data.layout import Dataset
-    from satpose.inference.predict import Predictor
-    from satpose.metrics import per_image_table, summarize, write_per_image_csv
+    from satpose.evaluation.evaluator import evaluate_labels
+    from satpose.inference.torch_backend import load_run
+    from satpose.metrics import write_per_image_csv
 
     run, data = Path(run), Path(data)
     ds = Dataset.open(data)
@@ -92,32 +87,21 @@ def evaluate_run(
     if not labels:
         raise SatposeError(f"{sp.label_file}: no poses to score against")
     matcher = train_matcher(run) if hist_match else None
-    pred = Predictor.from_run(run, device=device, camera=ds.camera, matcher=matcher)
-    q, r, box, gt_box, ms = [], [], [], [], []
-    with tqdm(total=len(labels), desc=f"evaluate {name}", disable=not progress) as bar:
-        for s in range(0, len(labels), batch_size):
-            chunk = labels[s : s + batch_size]
-            imgs = [read_gray(sp.image_path(lb)) for lb in chunk]
-            for p in pred.predict(imgs, batch_size=batch_size):
-                q.append(p.q)
-                r.append(p.r)
-                box.append(p.box)
-                ms.append(p.timings["detector_ms"] + p.timings["pose_ms"])
-            for lb, im in zip(chunk, imgs, strict=True):
-                gt_box.append(label_box_at(lb, ds.camera, (im.shape[1], im.shape[0])))
-            bar.update(len(chunk))
-    rows = per_image_table(
-        [lb.filename for lb in labels],
-        np.stack(q),
-        np.stack(r),
-        np.stack([lb.q for lb in labels]),
-        np.stack([lb.r for lb in labels]),
-        np.stack(box),
-        np.stack(gt_box),
+    pipe, _, _ = load_run(run, device)
+    summary, rows = evaluate_labels(
+        pipe,
+        labels,
+        sp,
+        ds.camera,
+        None,
+        device,
+        matcher,
+        batch_size=batch_size,
+        progress=progress,
+        desc=f"evaluate {name}",
     )
-    summary = summarize(rows, split=name, dataset=str(data))
+    summary["split"], summary["dataset"] = name, str(data)
     summary["hist_match"] = bool(hist_match)
-    summary["mean_ms_per_image"] = float(np.mean(ms))
     out_dir = None
     if write:
         out_dir = Path(out) if out is not None else run / "eval" / name.replace("/", "_")

@@ -1,6 +1,14 @@
-"""Pure, vectorised pose geometry: cameras, quaternions, projection."""
+"""Pure, vectorised pose geometry: cameras, quaternions, projection, crop windows."""
 
 from satpose.geometry.camera import Camera
+from satpose.geometry.crop import (
+    CropBox,
+    CropTransform,
+    apply_crop,
+    crop_box,
+    crop_window,
+    detector_input,
+)
 from satpose.geometry.projection import (
     backproject,
     bbox_of_points,
@@ -24,6 +32,12 @@ from satpose.geometry.quaternion import (
 
 __all__ = [
     "Camera",
+    "CropBox",
+    "CropTransform",
+    "apply_crop",
+    "crop_box",
+    "crop_window",
+    "detector_input",
     "angle_between",
     "backproject",
     "bbox_of_points",

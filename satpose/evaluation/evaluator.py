@@ -1,0 +1,106 @@
+"""The one evaluator: a split's images through the inference pipeline, scored against
+its labels (per-image table and summary in the :mod:`satpose.metrics` layouts).
+
+Used by training-time validation (networks being trained) and by ``satpose
+evaluate`` (a run folder's best networks); it imports nothing from training.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from satpose.geometry import Camera
+from satpose.inference.pipeline import Pipeline
+
+
+def true_boxes(labels: Sequence, images: Sequence[np.ndarray], camera: Camera) -> np.ndarray:
+    """The labels' true boxes ``(N, 4)`` in pixels of their images."""
+    from satpose.data.boxes import label_box_at
+
+    pairs = zip(labels, images, strict=True)
+    out = [label_box_at(lb, camera, (im.shape[1], im.shape[0])) for lb, im in pairs]
+    return np.stack(out) if out else np.zeros((0, 4))
+
+
+def _as_pipeline(model, cfg, device) -> tuple[Pipeline, list]:
+    """``model`` as a pipeline, and the torch modules to put in eval mode meanwhile."""
+    if isinstance(model, Pipeline):
+        return model, []
+    from satpose.inference.torch_backend import torch_pipeline
+
+    detector, pose_net = model
+    amp = bool(cfg.runtime.amp) if cfg is not None else False
+    return torch_pipeline(detector, pose_net, cfg, device, amp=amp), [detector, pose_net]
+
+
+def evaluate_labels(
+    model,
+    labels: Sequence,
+    split,
+    camera: Camera,
+    cfg=None,
+    device="cpu",
+    matcher=None,
+    *,
+    batch_size: int | None = None,
+    progress: bool = False,
+    desc: str = "evaluate",
+) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """Score ``labels`` (with poses) of ``split`` (its ``image_path(label)`` finds each
+    image) through the detector + crop + pose pipeline.
+
+    ``model`` is a :class:`~satpose.inference.pipeline.Pipeline` (any backend) or a
+    ``(detector, pose_net)`` pair of torch modules, run with the settings of ``cfg``
+    (a :class:`~satpose.config.TrainConfig`; AMP as ``cfg.runtime.amp``) and put in
+    eval mode meanwhile (their modes are restored). ``camera`` is the dataset's,
+    scaled to each image; ``matcher`` maps each image first (histogram matching).
+    ``batch_size`` defaults to ``cfg.data.batch_size`` (16 without ``cfg``).
+
+    Returns ``(summary, rows)``: :func:`satpose.metrics.summarize` of the
+    :func:`satpose.metrics.per_image_table` rows, plus ``mean_iou_coarse`` (mean IoU
+    of the detector's first, whole-image pass alone, None without boxes) and
+    ``mean_ms_per_image`` (detector + pose wall time).
+    """
+    from tqdm.auto import tqdm
+
+    from satpose.data.images import read_gray
+    from satpose.metrics import bbox_iou, per_image_table, summarize
+
+    pipe, modules = _as_pipeline(model, cfg, device)
+    bs = batch_size or (int(cfg.data.batch_size) if cfg is not None else 16)
+    modes = [m.training for m in modules]
+    keys = ("q", "r", "box", "box_coarse", "det_ms", "pose_ms")
+    parts: dict[str, list] = {k: [] for k in (*keys, "gt")}
+    try:
+        for m in modules:
+            m.eval()
+        with tqdm(total=len(labels), desc=desc, disable=not progress) as bar:
+            for s in range(0, len(labels), bs):
+                chunk = labels[s : s + bs]
+                imgs = [read_gray(split.image_path(lb)) for lb in chunk]
+                res = pipe.infer(imgs, camera, matcher=matcher)
+                for k in keys:
+                    parts[k].append(res[k])
+                parts["gt"].append(true_boxes(chunk, imgs, camera))
+                bar.update(len(chunk))
+    finally:
+        for m, mode in zip(modules, modes, strict=True):
+            m.train(mode)
+    cat = {k: np.concatenate(v) for k, v in parts.items()}
+    rows = per_image_table(
+        [lb.filename for lb in labels],
+        cat["q"],
+        cat["r"],
+        np.stack([lb.q for lb in labels]),
+        np.stack([lb.r for lb in labels]),
+        cat["box"],
+        cat["gt"],
+    )
+    summary = summarize(rows)
+    iou0 = bbox_iou(cat["box_coarse"], cat["gt"])
+    summary["mean_iou_coarse"] = float(np.nanmean(iou0)) if np.isfinite(iou0).any() else None
+    summary["mean_ms_per_image"] = float(np.mean(cat["det_ms"] + cat["pose_ms"]))
+    return summary, rows

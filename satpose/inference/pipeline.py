@@ -1,0 +1,203 @@
+"""The one inference pipeline: detect -> (refinement passes) -> crop -> pose network ->
+decode, shared by the PyTorch and the ONNX Runtime backends.
+
+A :class:`Backend` is two callables on float32 batches in [0, 1]: the detector,
+``(B, 1, h, w) -> (B, 4)`` boxes normalised to the input's edges, and the pose
+network, ``(B, 1, H, W) -> {name: (B, ...)}`` raw outputs (``t`` and ``q`` today).
+Everything else, the image resizes, the refinement windows, the crops and the
+decoding, is numpy / OpenCV here, so both backends run exactly the same code between
+the networks and differ only by the networks' float rounding (about 1e-6).
+
+Decoding is a separate, replaceable step (:attr:`Pipeline.decode`): it maps the pose
+network's named outputs, the crops and the cameras to ``(q, r)``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from satpose.data.preprocess import to_float
+from satpose.errors import SatposeError
+from satpose.geometry import Camera
+from satpose.geometry.crop import CropTransform, apply_crop, crop_window, detector_input
+
+#: ``decode(outputs, crops, cameras) -> (q (N, 4), r (N, 3))``.
+Decoder = Callable[[Mapping[str, np.ndarray], Sequence[CropTransform], Sequence[Camera]], tuple]
+
+
+@dataclass(frozen=True)
+class PipelineSettings:
+    """What the pipeline needs besides the networks: input sizes ``(height, width)``,
+    the detector's refinement passes and the crop scale (a run's config or an export's
+    JSON)."""
+
+    detector_input: tuple[int, int]
+    pose_input: tuple[int, int]
+    crop_scale: float
+    refine_passes: int = 0
+    refine_scale: float = 2.0
+
+    @property
+    def det_wh(self) -> tuple[int, int]:
+        return int(self.detector_input[1]), int(self.detector_input[0])
+
+    @property
+    def crop_wh(self) -> tuple[int, int]:
+        return int(self.pose_input[1]), int(self.pose_input[0])
+
+    @classmethod
+    def from_config(cls, cfg) -> PipelineSettings:
+        """From a :class:`~satpose.config.TrainConfig`."""
+        d = cfg.model.detector
+        return cls(
+            tuple(int(v) for v in d.input_size),
+            tuple(int(v) for v in cfg.model.pose.input_size),
+            float(cfg.data.crop_scale),
+            int(d.refine_passes),
+            float(d.refine_scale),
+        )
+
+    @classmethod
+    def from_export(cls, d: Mapping) -> PipelineSettings:
+        """From the fields of ``satpose_export.json`` (refinement absent in older
+        exports: no passes)."""
+        return cls(
+            tuple(int(v) for v in d["detector"]["input_size"]),
+            tuple(int(v) for v in d["pose"]["input_size"]),
+            float(d["crop_scale"]),
+            int(d["detector"].get("refine_passes", 0)),
+            float(d["detector"].get("refine_scale", 2.0)),
+        )
+
+
+@dataclass(frozen=True)
+class Backend:
+    """The two networks as numpy callables (see the module docstring)."""
+
+    detect: Callable[[np.ndarray], np.ndarray]
+    pose: Callable[[np.ndarray], Mapping[str, np.ndarray]]
+    name: str = ""
+
+
+def camera_for(camera: Camera, width: int, height: int) -> Camera:
+    """``camera`` scaled to an image of ``width x height`` (itself at its own size)."""
+    return camera if camera.size == (width, height) else camera.scaled(width, height)
+
+
+def decode_crop_pose(
+    outputs: Mapping[str, np.ndarray], crops: Sequence[CropTransform], cameras: Sequence[Camera]
+) -> tuple[np.ndarray, np.ndarray]:
+    """The crop-relative ``t`` and allocentric ``q`` outputs
+    (:mod:`satpose.model.pose_param`) to ``q_vbs2tango`` and ``r``, per image."""
+    from satpose.model.pose_param import decode_pose
+
+    t_par = np.asarray(outputs["t"], dtype=np.float64)
+    q_par = np.asarray(outputs["q"], dtype=np.float64)
+    n = len(crops)
+    q, r = np.zeros((n, 4)), np.zeros((n, 3))
+    for i, (c, cam) in enumerate(zip(crops, cameras, strict=True)):
+        qi, ri = decode_pose(t_par[i : i + 1], q_par[i : i + 1], c, cam)
+        q[i], r[i] = qi[0], ri[0]
+    return q, r
+
+
+def refine_window(box: np.ndarray, det_wh: tuple[int, int], scale: float) -> CropTransform:
+    """The full-resolution window of a refinement pass: centred on ``box`` (full-image
+    pixels), ``scale`` times its larger side, with the detector input's aspect
+    ``det_wh = (width, height)``."""
+    return crop_window(box, det_wh, scale=scale)
+
+
+def window_box_to_full(box_n: np.ndarray, crop: CropTransform) -> np.ndarray:
+    """A box normalised to a window's own edges (the detector's output on that window)
+    back to full-image pixels: ``u = x_n * crop.width + crop.x0 - 0.5``."""
+    b = np.asarray(box_n, dtype=np.float64)
+    wh = np.array([crop.width, crop.height, crop.width, crop.height])
+    return b * wh + np.array([crop.x0, crop.y0, crop.x0, crop.y0]) - 0.5
+
+
+def detect_boxes(
+    run_detector: Callable[[np.ndarray], np.ndarray],
+    imgs: Sequence[np.ndarray],
+    settings: PipelineSettings,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Coarse-to-fine boxes of float gray images in [0, 1], in full-image pixels.
+
+    Pass 0 sees the whole image area-resized to the detector input; each refinement
+    pass sees the full-resolution window :func:`refine_window` about the previous
+    box, and its box is mapped back with :func:`window_box_to_full` and clipped to the
+    image. Returns ``(final boxes, pass-0 boxes)``, each ``(N, 4)``.
+    """
+    det_in = np.stack([detector_input(im, settings.detector_input) for im in imgs])
+    nbox = np.asarray(run_detector(det_in[:, None].astype(np.float32)), dtype=np.float64)
+    size = [np.array([im.shape[1], im.shape[0]] * 2, dtype=np.float64) for im in imgs]
+    boxes = np.stack([b * s - 0.5 for b, s in zip(nbox, size, strict=True)])
+    coarse = boxes.copy()
+    for _ in range(int(settings.refine_passes)):
+        wins = [refine_window(b, settings.det_wh, settings.refine_scale) for b in boxes]
+        x = np.stack([apply_crop(im, c) for im, c in zip(imgs, wins, strict=True)])
+        nbox = np.asarray(run_detector(x[:, None].astype(np.float32)), dtype=np.float64)
+        boxes = np.stack(
+            [
+                np.clip(window_box_to_full(b, c), -0.5, s - 0.5)
+                for b, c, s in zip(nbox, wins, size, strict=True)
+            ]
+        )
+    return boxes, coarse
+
+
+def _empty() -> dict[str, np.ndarray]:
+    z = np.zeros
+    return {"q": z((0, 4)), "r": z((0, 3)), "box": z((0, 4)), "box_coarse": z((0, 4))}
+
+
+@dataclass
+class Pipeline:
+    """Detector + crop + pose network + decode on one :class:`Backend`.
+
+    >>> pipe = torch_pipeline(detector, pose_net, cfg)   # doctest: +SKIP
+    >>> res = pipe.infer([gray_uint8_image], camera)     # doctest: +SKIP
+    """
+
+    backend: Backend
+    settings: PipelineSettings
+    decode: Decoder = field(default=decode_crop_pose)
+
+    def infer(
+        self, images: Sequence[np.ndarray], camera: Camera, *, matcher=None
+    ) -> dict[str, np.ndarray]:
+        """Poses of 8-bit gray images ``(H, W)`` of any sizes (``camera`` is scaled to
+        each): ``q (N, 4)``, ``r (N, 3)``, ``box (N, 4)`` (after the refinement
+        passes), ``box_coarse (N, 4)`` (pass 0 alone) and ``det_ms`` / ``pose_ms``
+        (each stage's wall time with its pre/post-processing, divided by N)."""
+        n = len(images)
+        if n == 0:
+            return _empty()
+        imgs = [matcher(im) if matcher is not None else np.asarray(im) for im in images]
+        for im in imgs:
+            if im.ndim != 2 or im.dtype != np.uint8:
+                raise SatposeError(f"expected 8-bit grayscale images, got {im.dtype} {im.shape}")
+        s = self.settings
+        t0 = time.perf_counter()
+        # float images throughout: a crop rounded to 8 bits would step with the window
+        fimgs = [to_float(im) for im in imgs]
+        boxes, coarse = detect_boxes(self.backend.detect, fimgs, s)
+        t1 = time.perf_counter()
+        crops = [crop_window(b, s.crop_wh, scale=s.crop_scale) for b in boxes]
+        x = np.stack([apply_crop(im, c) for im, c in zip(fimgs, crops, strict=True)])
+        outputs = self.backend.pose(x[:, None].astype(np.float32))
+        cams = [camera_for(camera, im.shape[1], im.shape[0]) for im in imgs]
+        q, r = self.decode(outputs, crops, cams)
+        t2 = time.perf_counter()
+        return {
+            "q": q,
+            "r": r,
+            "box": boxes,
+            "box_coarse": coarse,
+            "det_ms": np.full(n, 1e3 * (t1 - t0) / n),
+            "pose_ms": np.full(n, 1e3 * (t2 - t1) / n),
+        }

@@ -1,0 +1,83 @@
+"""The PyTorch backend of :mod:`satpose.inference.pipeline`: a run's two networks as
+numpy callables, and the pipeline of a run folder."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from satpose.errors import SatposeError
+from satpose.geometry import Camera
+from satpose.inference.pipeline import Backend, Pipeline, PipelineSettings
+
+
+def torch_backend(detector, pose_net, device="cpu", *, amp: bool = False) -> Backend:
+    """``detector`` and ``pose_net`` (torch modules, used as they are: call ``eval()``
+    first) on ``device``; ``amp`` autocasts on CUDA only."""
+    import torch
+
+    dev = torch.device(device)
+    use_amp = bool(amp) and dev.type == "cuda"
+
+    def detect(x: np.ndarray) -> np.ndarray:
+        with torch.no_grad(), torch.autocast(dev.type, enabled=use_amp):
+            return detector(torch.from_numpy(x).to(dev)).float().cpu().numpy()
+
+    def pose(x: np.ndarray) -> dict[str, np.ndarray]:
+        with torch.no_grad(), torch.autocast(dev.type, enabled=use_amp):
+            out = pose_net(torch.from_numpy(x).to(dev))
+        return {k: v.float().cpu().numpy() for k, v in out.items()}
+
+    return Backend(detect, pose, name="torch")
+
+
+def torch_pipeline(detector, pose_net, cfg, device="cpu", *, amp: bool = False) -> Pipeline:
+    """The pipeline of two torch networks with the settings of config ``cfg``."""
+    return Pipeline(
+        torch_backend(detector, pose_net, device, amp=amp), PipelineSettings.from_config(cfg)
+    )
+
+
+def run_camera(run: Path) -> Camera:
+    """The camera recorded in ``RUN/dataset.json`` at training time."""
+    path = Path(run) / "dataset.json"
+    try:
+        d = json.loads(path.read_text())
+        return Camera.from_dict(d["camera"])
+    except OSError as e:
+        raise SatposeError(f"{path}: cannot read ({e.strerror or e})") from None
+    except (ValueError, KeyError, TypeError) as e:
+        raise SatposeError(f"{path}: not a satpose dataset record ({e!r})") from None
+
+
+def load_networks(run: Path, cfg, device):
+    """The best detector and pose network of a run, in eval mode on ``device``."""
+    from satpose.model.registry import create_detector, create_pose_net
+    from satpose.model.weights import load_state_dict_checked, load_weights
+
+    run = Path(run)
+    nets = []
+    for kind, make, mcfg in (
+        ("detector", create_detector, cfg.model.detector),
+        ("pose", create_pose_net, cfg.model.pose),
+    ):
+        path = run / f"{kind}.safetensors"
+        state, _ = load_weights(path, kind=kind)
+        net = make(mcfg)
+        load_state_dict_checked(net, state, path)
+        nets.append(net.to(device).eval())
+    return nets[0], nets[1]
+
+
+def load_run(run: str | Path, device: str = "cpu"):
+    """``(pipeline, config, camera)`` of a run folder's best networks."""
+    from satpose.config import load_config
+
+    run = Path(run)
+    if not run.is_dir():
+        raise SatposeError(f"{run}: run folder not found")
+    cfg = load_config(run / "config.yaml")
+    det, pose = load_networks(run, cfg, device)
+    return torch_pipeline(det, pose, cfg, device), cfg, run_camera(run)
