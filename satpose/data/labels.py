@@ -158,10 +158,8 @@ __all__ = [
     "R_KEY",
     "Label",
     "Layout",
-    "atomic_write_text",
     "label_from_dict",
     "label_to_dict",
-    "read_json",
     "read_labels",
     "write_labels",
 ]

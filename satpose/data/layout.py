@@ -25,8 +25,9 @@ from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 
 from satpose.data.images import is_image_file
-from satpose.data.labels import Label, Layout, atomic_write_text, read_labels, write_labels
+from satpose.data.labels import Label, Layout, read_labels, write_labels
 from satpose.errors import SatposeError
+from satpose.fileio import atomic_write_text
 from satpose.geometry import Camera
 
 SPEED_SPLITS = ("train", "test", "real", "real_test")

@@ -19,9 +19,10 @@ from typing import Any, Literal
 
 import numpy as np
 
-from satpose.data.labels import FILENAME_KEY, Q_KEY, Label, label_from_dict, read_json
+from satpose.data.labels import FILENAME_KEY, Q_KEY, Label, label_from_dict
 from satpose.data.layout import Dataset, split_paths, unsafe_filename
 from satpose.errors import SatposeError
+from satpose.fileio import read_json
 from satpose.geometry import Camera, project_points
 from satpose.tango import KEYPOINTS
 

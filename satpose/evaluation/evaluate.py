@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from satpose.errors import SatposeError
+from satpose.fileio import atomic_write_text
 
 #: Splits tried, in order, when none is named.
 DEFAULT_SPLITS = ("test", "synthetic/validation", "validation", "val")
@@ -73,7 +74,6 @@ def evaluate_run(
 ) -> EvalResult:
     """Score run ``run`` on a split of dataset ``data``; writes ``per_image.csv`` and
     ``metrics.json`` under ``out`` (default ``RUN/eval/<split>/``)."""
-    from satpose.data.labels import atomic_write_text
     from satpose.data.layout import Dataset
     from satpose.evaluation.evaluator import evaluate_labels
     from satpose.inference.torch_backend import load_run

@@ -23,7 +23,7 @@ from typing import Literal
 import numpy as np
 
 from satpose.errors import SatposeError
-from satpose.fileio import atomic_path
+from satpose.fileio import atomic_path, atomic_write_text
 from satpose.inference.onnx_predict import (
     EXPORT_FILE,
     EXPORT_FORMAT,
@@ -163,7 +163,6 @@ def export_run(
         "camera": camera_to_dict(camera),
         "train_histogram": hist.name if hist.is_file() else None,
     }
-    from satpose.data.labels import atomic_write_text
 
     atomic_write_text(out / EXPORT_FILE, json.dumps(meta, indent=2) + "\n")
     files.append(out / EXPORT_FILE)

@@ -269,8 +269,8 @@ def write_predictions(out: Path, predictions: Sequence[Prediction], camera: Came
     """``OUT.csv`` in the Kelvins 2019 layout (``filename, q1..q4, r1..r3``, no header)
     and ``OUT.json`` with boxes and timings. ``out`` may be given with or without a
     ``.csv`` / ``.json`` suffix. Both are written atomically."""
-    from satpose.data.labels import atomic_write_text
     from satpose.data.submission import SubmissionRow, write_submission
+    from satpose.fileio import atomic_write_text
 
     out = Path(out)
     base = out.with_suffix("") if out.suffix.lower() in (".csv", ".json") else out

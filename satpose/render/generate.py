@@ -24,7 +24,6 @@ import numpy as np
 from satpose.data.boxes import mask_bbox
 from satpose.data.labels import (
     Label,
-    atomic_write_text,
     label_from_dict,
     label_to_dict,
     read_labels,
@@ -32,7 +31,7 @@ from satpose.data.labels import (
 )
 from satpose.data.layout import CAMERA_FILE, split_paths
 from satpose.errors import SatposeError
-from satpose.fileio import atomic_write_bytes
+from satpose.fileio import atomic_write_bytes, atomic_write_text
 from satpose.geometry import Camera, project_points
 from satpose.render.scene import LIGHTBOX, SYNTHETIC, Look, image_rng, sample_pose, sample_scene
 from satpose.tango import KEYPOINTS

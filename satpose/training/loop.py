@@ -33,9 +33,9 @@ import numpy as np
 import torch
 
 from satpose.config import TrainConfig, load_config
-from satpose.data.labels import atomic_write_text
 from satpose.data.layout import Dataset
 from satpose.errors import SatposeError
+from satpose.fileio import atomic_write_text
 from satpose.model import weights
 from satpose.training import checkpoint as ckpt
 from satpose.training.distributed import (

@@ -17,7 +17,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from satpose.errors import SatposeError
-from satpose.fileio import atomic_write_bytes
+from satpose.fileio import atomic_write_bytes, atomic_write_text, read_json
 
 STATE_FILE = "demo.json"
 TOTAL_MINUTES = 20.0
@@ -73,14 +73,12 @@ def _read_state(path: Path) -> dict:
     if not path.is_file():
         return {}
     try:
-        return json.loads(path.read_text())
-    except ValueError:
+        return read_json(path)
+    except SatposeError:
         return {}  # a partial write cannot happen (atomic), but a hand-edited file can
 
 
 def _write_state(path: Path, state: dict) -> None:
-    from satpose.data.labels import atomic_write_text
-
     atomic_write_text(path, json.dumps(state, indent=2) + "\n")
 
 
@@ -201,7 +199,7 @@ def run_demo(
         mark("report")
     else:
         echo(f"[4/4] report already written: {html}")
-    metrics = json.loads(metrics_path.read_text())
+    metrics = read_json(metrics_path)
     seconds = time.monotonic() - t0
     echo("")
     echo(f"Table II on {metrics.get('n', size.n_test)} synthetic test images ({w}x{h}):")
