@@ -6,7 +6,7 @@ plain field here.
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
@@ -74,12 +74,20 @@ class DetectorConfig(BaseModel):
     input_size: tuple[int, int] = (160, 256)
     levels: tuple[int, int] = (2, 3)
     channels: int = Field(64, ge=8)
-    head: Literal["dense"] = "dense"
     drop_path_rate: float = Field(0.0, ge=0.0, lt=1.0)
     refine_passes: int = Field(0, ge=0, le=4)
     refine_scale: float = Field(2.0, ge=1.0, le=8.0)
     refine_train_fraction: float = Field(0.0, ge=0.0, le=1.0)
     refine_train_fill: tuple[float, float] = (0.2, 0.7)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _drop_head(cls, data: Any) -> Any:
+        # Run folders written before the field was removed hold ``head: dense`` (the
+        # only head there ever was) in config.yaml: accepted and ignored.
+        if isinstance(data, dict) and data.get("head") == "dense":
+            data = {k: v for k, v in data.items() if k != "head"}
+        return data
 
     @model_validator(mode="after")
     def _check(self) -> DetectorConfig:

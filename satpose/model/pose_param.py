@@ -29,8 +29,15 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from satpose.data.preprocess import CropTransform
-from satpose.geometry import Camera, backproject, canonical, conjugate, multiply, normalize
+from satpose.geometry import (
+    Camera,
+    CropTransform,
+    backproject,
+    canonical,
+    conjugate,
+    multiply,
+    normalize,
+)
 from satpose.geometry.projection import project_camera_points
 
 

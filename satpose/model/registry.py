@@ -1,4 +1,10 @@
-"""A timm-style model registry: ``@register_model`` and ``create_*`` by config name."""
+"""A timm-style model registry: ``@register_model`` and ``create_*`` by config name.
+
+Like timm's, this module imports no model: the model modules import it to register
+their builders, and :mod:`satpose.model` hands it, with :func:`on_first_lookup`,
+the step that imports the built-in ones (so torch and timm load only when a model
+is built or listed).
+"""
 
 from __future__ import annotations
 
@@ -8,6 +14,7 @@ from satpose.model.config import DetectorConfig, PoseNetConfig
 
 _POSE: dict[str, Callable] = {}
 _DETECTOR: dict[str, Callable] = {}
+_PENDING: list[Callable[[], None]] = []
 
 
 def register_model(kind: str = "pose") -> Callable[[Callable], Callable]:
@@ -29,36 +36,43 @@ def register_model(kind: str = "pose") -> Callable[[Callable], Callable]:
     return deco
 
 
-def _ensure_builtin() -> None:
-    # importing the modules runs their @register_model decorators
-    import satpose.model.detector  # noqa: F401
-    import satpose.model.dual_transformer  # noqa: F401
+def on_first_lookup(load: Callable[[], None]) -> None:
+    """Run ``load`` (a step that registers models, e.g. by importing their modules)
+    before the next look-up; a step that fails is tried again at the one after."""
+    _PENDING.append(load)
+
+
+def _tables() -> tuple[dict[str, Callable], dict[str, Callable]]:
+    while _PENDING:
+        _PENDING[0]()
+        _PENDING.pop(0)
+    return _POSE, _DETECTOR
 
 
 def list_models(kind: str | None = None) -> list[str]:
     """Registered model names (``kind`` ``"pose"``, ``"detector"`` or both)."""
-    _ensure_builtin()
+    pose, detector = _tables()
     names = []
     if kind in (None, "pose"):
-        names += sorted(_POSE)
+        names += sorted(pose)
     if kind in (None, "detector"):
-        names += sorted(_DETECTOR)
+        names += sorted(detector)
     return names
 
 
 def create_pose_net(cfg: PoseNetConfig | dict | None = None):
     """Build the pose network named by ``cfg.name`` (randomly initialised)."""
-    _ensure_builtin()
+    pose, _ = _tables()
     cfg = PoseNetConfig.model_validate(cfg or {})
-    if cfg.name not in _POSE:
-        raise ValueError(f"unknown pose model {cfg.name!r}; known: {sorted(_POSE)}")
-    return _POSE[cfg.name](cfg)
+    if cfg.name not in pose:
+        raise ValueError(f"unknown pose model {cfg.name!r}; known: {sorted(pose)}")
+    return pose[cfg.name](cfg)
 
 
 def create_detector(cfg: DetectorConfig | dict | None = None):
     """Build the detector named by ``cfg.name`` (randomly initialised)."""
-    _ensure_builtin()
+    _, detector = _tables()
     cfg = DetectorConfig.model_validate(cfg or {})
-    if cfg.name not in _DETECTOR:
-        raise ValueError(f"unknown detector {cfg.name!r}; known: {sorted(_DETECTOR)}")
-    return _DETECTOR[cfg.name](cfg)
+    if cfg.name not in detector:
+        raise ValueError(f"unknown detector {cfg.name!r}; known: {sorted(detector)}")
+    return detector[cfg.name](cfg)

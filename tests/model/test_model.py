@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 import torch
+import yaml
 from pydantic import ValidationError
 
 from satpose.model import (
@@ -185,6 +188,48 @@ def test_configs_validate() -> None:
         DetectorConfig(levels=(3, 2))
     cfg = PoseNetConfig.model_validate({"d_model": 64, "nhead": 8, "num_encoder_layers": 3})
     assert cfg.d_model == 64 and cfg.num_encoder_layers == 3
+
+
+def test_old_run_configs_with_the_detector_head_field_still_load(tmp_path) -> None:
+    from satpose.config import TrainConfig, load_config
+
+    cfg = TrainConfig().to_dict()
+    assert "head" not in cfg["model"]["detector"]
+    cfg["model"]["detector"]["head"] = "dense"  # what run folders used to record
+    path = tmp_path / "config.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    assert load_config(path) == TrainConfig()
+    with pytest.raises(ValidationError):
+        DetectorConfig.model_validate({"head": "sparse"})
+
+
+def test_importing_the_package_and_registry_loads_no_model() -> None:
+    code = (
+        "import sys, satpose.model, satpose.model.registry as r; "
+        "heavy = ('torch', 'timm', 'satpose.model.detector'); "
+        "print(sorted(m for m in heavy if m in sys.modules)); "
+        "print(r.list_models()); print('torch' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split("\n")[:3] == ["[]", "['dual_transformer', 'box_detector']", "True"]
+
+
+def test_a_failing_registration_step_is_retried() -> None:
+    from satpose.model import registry
+
+    calls = []
+
+    def flaky() -> None:
+        calls.append(1)
+        if len(calls) == 1:
+            raise ImportError("not yet")
+
+    registry.on_first_lookup(flaky)
+    with pytest.raises(ImportError, match="not yet"):
+        list_models()
+    assert "box_detector" in list_models() and len(calls) == 2
+    list_models()
+    assert len(calls) == 2
 
 
 def test_registry() -> None:
