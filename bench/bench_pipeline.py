@@ -55,6 +55,7 @@ def main(argv: list[str] | None = None) -> int:
     from satpose.inference.predict import Predictor
     from satpose.render import render_dataset
     from satpose.training.api import train
+    from satpose.training.runtime import configure_process
 
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
@@ -95,6 +96,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.set:
         cfg = apply_overrides(cfg, parse_set(args.set))
     run = out / "run"
+    configure_process(cfg)  # the preset's torch threads (also for the latency below) and seeds
     t0 = time.monotonic()
     res = train(train_root, run, cfg, minutes=args.minutes, overwrite=True, progress=True)
     train_s = time.monotonic() - t0

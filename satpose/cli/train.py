@@ -43,11 +43,13 @@ def command(
     ``torchrun --nproc-per-node N -m satpose train ...``."""
     from satpose.config import parse_set, resolve_config
     from satpose.training.api import train
+    from satpose.training.runtime import configure_process
 
     overrides = parse_set(set_ or [])
     if device is not None:
         overrides["runtime.device"] = device
     cfg = resolve_config(preset, config, overrides)
+    configure_process(cfg)
     res = train(
         data, out, cfg, minutes=minutes, resume=resume, overwrite=overwrite, progress=progress
     )

@@ -1,9 +1,18 @@
 """The Python entry point for training (used by ``satpose train`` and the tuner).
 
->>> from satpose.training import api, config                     # doctest: +SKIP
->>> cfg = config.apply_overrides(config.load_preset("quick"), {"optim.lr": 1e-3})
->>> result = api.train(Path("data/speed"), Path("runs/r1"), cfg)  # doctest: +SKIP
->>> result.best_score, result.best_epoch                          # doctest: +SKIP
+::
+
+    from satpose.config import apply_overrides, load_preset
+    from satpose.training import api, runtime
+
+    cfg = apply_overrides(load_preset("quick"), {"optim.lr": 1e-3})
+    runtime.configure_process(cfg)  # the program's threads and global seeds
+    result = api.train(Path("data/speed"), Path("runs/r1"), cfg)
+    result.best_score, result.best_epoch
+
+``train`` leaves the caller's process as it was (thread counts, global generators;
+under ``torchrun`` it joins the process group); process-wide settings are the
+program's, through :func:`satpose.training.runtime.configure_process`.
 """
 
 from __future__ import annotations
@@ -12,7 +21,7 @@ import math
 from pathlib import Path
 
 from satpose.config import TrainConfig
-from satpose.training.loop import TrainingDiverged, TrainResult, train_run
+from satpose.training.trainer import TrainingDiverged, TrainResult, train_run
 
 __all__ = ["TrainResult", "TrainingDiverged", "train"]
 

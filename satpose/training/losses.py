@@ -5,7 +5,8 @@
   gradient stays finite at zero error);
 - translation: smooth L1 on the crop-relative parameterisation of
   :mod:`satpose.model.pose_param`;
-- detector: GIoU (torchvision) + L1 on normalised boxes.
+- detector: GIoU (torchvision) + L1 on normalised boxes;
+- the joint loss of a training batch: pose + ``loss.detector_weight`` * detector.
 """
 
 from __future__ import annotations
@@ -14,6 +15,8 @@ from collections.abc import Mapping
 
 import torch
 import torch.nn.functional as F
+
+from satpose.config import LossConfig
 
 DEFAULT_WEIGHTS: dict[str, float] = {"t": 1.0, "q": 1.0}
 
@@ -58,20 +61,6 @@ def detector_loss(
     return giou_weight * giou + l1_weight * F.l1_loss(p, g)
 
 
-def detector_centre_loss(logits: torch.Tensor, box_gt: torch.Tensor) -> torch.Tensor:
-    """Auxiliary detector loss: cross-entropy of the per-cell scores ``(B, h, w)``
-    against the cell holding the true box centre (normalised boxes ``(B, 4)``).
-
-    It teaches the soft vote where to look (CenterNet-style), so the output box
-    quickly becomes the centre cell's local prediction.
-    """
-    b, h, w = logits.shape
-    c = 0.5 * (box_gt[:, :2] + box_gt[:, 2:]).float()
-    col = (c[:, 0] * w).floor().clamp(0, w - 1).long()
-    row = (c[:, 1] * h).floor().clamp(0, h - 1).long()
-    return F.cross_entropy(logits.reshape(b, h * w).float(), row * w + col)
-
-
 def pose_loss(
     pred: Mapping[str, torch.Tensor],
     target: Mapping[str, torch.Tensor],
@@ -88,3 +77,21 @@ def pose_loss(
     lt = translation_loss(pred["t"], target["t"], beta=beta)
     lq = rotation_loss(pred["q"], target["q"], kind=rotation_kind)
     return {"t": lt, "q": lq, "total": w["t"] * lt + w["q"] * lq}
+
+
+def joint_loss(
+    pred: Mapping[str, torch.Tensor],
+    box_pred: torch.Tensor,
+    target: Mapping[str, torch.Tensor],
+    cfg: LossConfig,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The training loss of one batch: ``pose + cfg.detector_weight * detector``.
+
+    ``pred`` is the pose network's output, ``box_pred`` the detector's normalised boxes;
+    ``target`` holds ``"t"``, ``"q"`` and ``"det_box"``. Returns the total and the
+    (detached) pose and detector terms.
+    """
+    weights = {"t": cfg.t_weight, "q": cfg.q_weight}
+    lp = pose_loss(pred, target, weights, rotation_kind=cfg.rotation, beta=cfg.beta)["total"]
+    ld = detector_loss(box_pred.float(), target["det_box"])
+    return lp + cfg.detector_weight * ld, lp.detach(), ld.detach()

@@ -30,19 +30,17 @@ from satpose.config import AugmentConfig, TrainConfig
 from satpose.data.boxes import label_box_at
 from satpose.data.images import read_gray
 from satpose.data.labels import Label
-from satpose.data.preprocess import (
+from satpose.data.preprocess import HistogramMatcher, add_white_noise, gaussian_blur, to_float
+from satpose.errors import SatposeError
+from satpose.geometry import (
+    Camera,
     CropTransform,
-    HistogramMatcher,
-    add_white_noise,
     apply_crop,
     crop_box,
     crop_window,
-    gaussian_blur,
-    to_float,
+    detector_input,
 )
-from satpose.errors import SatposeError
-from satpose.geometry import Camera
-from satpose.model.detector import boxes_to_normalized, detector_input
+from satpose.model.detector import boxes_to_normalized
 from satpose.model.pose_param import encode_pose
 
 

@@ -25,9 +25,11 @@ def train_score_fn(obj: TrainObjective, space: dict[str, ParamSpec], data: Path)
     def score(params: dict[str, Any], run_dir: Path) -> float:
         from satpose.config import resolve_config
         from satpose.training.api import train
+        from satpose.training.runtime import configure_process
 
         overrides = {**obj.overrides, **to_overrides(params, space)}
         cfg = resolve_config(obj.preset, obj.config, overrides)
+        configure_process(cfg)  # the trial's threads and seeds
         result = train(data, run_dir, cfg, minutes=obj.minutes, resume=True, progress=False)
         if result.best_score is None:
             raise SatposeError(f"{run_dir}: training produced no validation score")

@@ -84,7 +84,7 @@ def _write_state(path: Path, state: dict) -> None:
 
 def _run_finished(run: Path) -> bool:
     from satpose.training.checkpoint import load_state
-    from satpose.training.loop import CKPT_NAME
+    from satpose.training.run_folder import CKPT_NAME
 
     last = run / CKPT_NAME
     return last.is_file() and bool(load_state(last).get("finished"))
@@ -167,6 +167,7 @@ def run_demo(
     if "train" not in done:
         from satpose.config import apply_overrides, load_preset
         from satpose.training.api import train
+        from satpose.training.runtime import configure_process
 
         cfg = apply_overrides(load_preset("quick"), size.overrides)
         left = TOTAL_MINUTES - RESERVE_MINUTES - (time.monotonic() - t0) / 60.0
@@ -175,6 +176,7 @@ def run_demo(
             echo(f"[2/4] training already finished in {run}")
         else:
             echo(f"[2/4] training the quick preset for at most {minutes:.1f} min into {run}")
+            configure_process(cfg)
             res = train(data, run, cfg, minutes=minutes, resume=True, progress=not tiny)
             echo(f"      best validation SPEED score {res.best_score:.4f} "
                  f"(epoch {res.best_epoch}, {res.steps} steps)")  # fmt: skip

@@ -278,21 +278,3 @@ def test_translation_detector_and_pose_loss() -> None:
     assert set(out) == {"t", "q", "total"}
     assert float(out["q"]) == pytest.approx(1.0)
     assert float(out["total"]) == pytest.approx(float(out["t"]) + 2.0)
-
-
-def test_detector_centre_loss_and_logits() -> None:
-    from satpose.training.losses import detector_centre_loss
-
-    box = torch.tensor([[0.6, 0.5, 0.9, 0.9]])  # centre (0.75, 0.7): row 1, col 2 of 2 x 3
-    flat = torch.zeros(1, 2, 3)
-    assert float(detector_centre_loss(flat, box)) == pytest.approx(math.log(6), abs=1e-6)
-    peaked = torch.full((1, 2, 3), -20.0)
-    peaked[0, 1, 2] = 20.0
-    assert float(detector_centre_loss(peaked, box)) < 1e-6
-    wrong = torch.full((1, 2, 3), -20.0)
-    wrong[0, 0, 0] = 20.0
-    assert float(detector_centre_loss(wrong, box)) > 30
-    torch.manual_seed(0)
-    det = create_detector(TINY_DET)
-    b, logits = det(torch.rand(2, 1, 64, 96), return_logits=True)
-    assert b.shape == (2, 4) and logits.shape == (2, 8, 12)  # stride 8 on 64 x 96

@@ -197,16 +197,55 @@ def test_end_to_end_run_folder(tiny_data, tmp_path, tiny_config):
         train(tiny_data, other, tiny_config(), overwrite=True, progress=False)
 
 
-def test_exact_resume(tiny_data, tmp_path, tiny_config):
-    from satpose.training.loop import train_run
+def _process_state() -> tuple:
+    """The process-wide state a library call must leave alone."""
+    import random
 
-    cfg = tiny_config(**{"optim.epochs": 2, "model.pose.dropout": 0.2})
+    np_state = np.random.get_state()
+    return (
+        torch.get_num_threads(),
+        torch.get_rng_state(),
+        random.getstate(),
+        np_state[0],
+        np_state[1].copy(),
+        np_state[2:],
+    )
+
+
+def _same_process_state(a: tuple, b: tuple) -> bool:
+    return (
+        a[0] == b[0]
+        and torch.equal(a[1], b[1])
+        and a[2] == b[2]
+        and a[3] == b[3]
+        and np.array_equal(a[4], b[4])
+        and a[5] == b[5]
+    )
+
+
+def test_exact_resume(tiny_data, tmp_path, tiny_config):
+    """Killed and resumed ends bit for bit where an uninterrupted run ends, whatever
+    the caller's generators hold, and leaves the caller's process state as it was."""
+    import random
+
+    from satpose.training.trainer import train_run
+
+    cfg = tiny_config(**{"optim.epochs": 2, "model.pose.dropout": 0.2, "runtime.threads": 2})
+    torch.manual_seed(123)
+    before = _process_state()
     straight = train_run(tiny_data, tmp_path / "a", cfg, progress=False)
+    assert _same_process_state(before, _process_state()), "train_run changed the process"
+    torch.manual_seed(7)
+    np.random.seed(7)
+    random.seed(7)
     part = train_run(
         tiny_data, tmp_path / "b", apply_overrides(cfg, {"runtime.max_steps": 1}), progress=False
     )
     assert not part.finished and part.stopped_by == "max_steps" and part.steps == 1
+    torch.rand(5)  # the caller's generator moves on between the two calls
+    before = _process_state()
     rest = train_run(tiny_data, tmp_path / "b", cfg, progress=False)
+    assert _same_process_state(before, _process_state()), "resuming changed the process"
     assert rest.finished and rest.steps == straight.steps == 4
     a, b = _final_weights(tmp_path / "a"), _final_weights(tmp_path / "b")
     assert a.keys() == b.keys()
@@ -214,8 +253,30 @@ def test_exact_resume(tiny_data, tmp_path, tiny_config):
     assert rest.best_score == straight.best_score
 
 
+def test_configure_process_sets_threads_and_seeds(tiny_config):
+    import random
+
+    from satpose.training.runtime import configure_process, seeded_rng
+
+    threads = torch.get_num_threads()
+    try:
+        configure_process(tiny_config(seed=5, **{"runtime.threads": 2}))
+        assert torch.get_num_threads() == 2
+        drawn = (torch.rand(3), np.random.rand(3), random.random())
+        configure_process(tiny_config(seed=5))
+        with seeded_rng(6):  # draws inside do not move the caller's generators
+            inside = (torch.rand(3), np.random.rand(3), random.random())
+        after = (torch.rand(3), np.random.rand(3), random.random())
+    finally:
+        torch.set_num_threads(threads)
+    assert torch.equal(drawn[0], after[0]) and np.array_equal(drawn[1], after[1])
+    assert drawn[2] == after[2]
+    assert not torch.equal(inside[0], drawn[0]) and inside[2] != drawn[2]
+
+
 def test_nonfinite_batch_is_skipped(tiny_data, tmp_path, tiny_config):
-    from satpose.training.loop import TrainingDiverged, train_run
+    from satpose.training.api import TrainingDiverged
+    from satpose.training.trainer import train_run
 
     cfg = tiny_config(**{"optim.epochs": 1})
 
@@ -267,9 +328,9 @@ def test_ddp_two_processes_gloo(tiny_data, tmp_path, tiny_config):
             torch.set_num_threads(1)
             import torch.distributed as dist
             from satpose.config import load_config
-            from satpose.training import loop
+            from satpose.training.trainer import train_run
             data, out, cfg_file, dump = map(Path, sys.argv[1:5])
-            res = loop.train_run(data, out, load_config(cfg_file), progress=False)
+            res = train_run(data, out, load_config(cfg_file), progress=False)
             rank = dist.get_rank()
             st = {
                 f"{name}.{k}": v.detach().clone()
@@ -322,21 +383,21 @@ def test_ddp_two_processes_gloo(tiny_data, tmp_path, tiny_config):
 
 
 def test_schedule_fit_to_minutes(monkeypatch):
-    from satpose.training import loop
+    from satpose.training import schedule
     from satpose.training.distributed import DistInfo
 
-    f = loop.WarmupCosine(1000, 0.05, 0.01, "cosine")
+    f = schedule.WarmupCosine(1000, 0.05, 0.01, "cosine")
     assert f(0) == pytest.approx(1 / 50) and f(49) == pytest.approx(1.0)
     assert f(1000) == pytest.approx(0.01)
     f.refit(200)
     assert f.warmup == 50 and f(200) == pytest.approx(0.01) and f(125) == pytest.approx(0.505)
     # 1 s per step, 60 s budget less 5 %, 15 s spent, validations of 2 s every 20 steps
-    fit = loop.BudgetFitter(1.0, 100.0, 1000, n_batches=20)
+    fit = schedule.BudgetFitter(1.0, 100.0, 1000, n_batches=20)
     for step in range(1, 16):
         fit.add_step(1.0, step)
     fit.add_validation(2.0)
     assert fit.due() and fit.timed == 12
-    monkeypatch.setattr(loop.time, "monotonic", lambda: 115.0)
+    monkeypatch.setattr(schedule.time, "monotonic", lambda: 115.0)
     left = 57.0 - 15.0  # 42 steps' worth, 3 validations (ends near step 57)
     assert fit.end_step(15, DistInfo()) == 15 + int(left - 3 * 2.0)
     fit.add_step(1.0, 16)
@@ -346,7 +407,7 @@ def test_schedule_fit_to_minutes(monkeypatch):
 def test_paper_preset_runs_on_cpu(tiny_data, tmp_path, tiny_overrides):
     """The GPU preset's code path (AMP requested, the paper's optimiser settings) on
     CPU, with the networks shrunk: AMP is skipped off CUDA and training is float32."""
-    from satpose.training.loop import train_run
+    from satpose.training.trainer import train_run
 
     cfg = apply_overrides(
         load_preset("paper"),

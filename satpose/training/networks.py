@@ -1,0 +1,196 @@
+"""What a run trains: the two networks with their optimiser, scheduler and gradient
+scaler, and one optimisation step on a batch.
+
+A batch whose loss (or, without AMP, gradient norm) is NaN/Inf on any rank is
+skipped on every rank: no optimiser step, and the BatchNorm statistics its forward
+pass updated are put back.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from satpose.config import TrainConfig
+from satpose.errors import SatposeError
+from satpose.model import weights
+from satpose.model.registry import create_detector, create_pose_net
+from satpose.training.distributed import (
+    DistInfo,
+    all_reduce_sum,
+    has_unused_parameters,
+    sync_buffers,
+)
+from satpose.training.losses import joint_loss
+from satpose.training.schedule import WarmupCosine, make_optimizer, make_scheduler
+
+LossHook = Callable[[int, torch.Tensor], torch.Tensor]
+
+
+class TrainingDiverged(SatposeError):
+    """Too many batches with a non-finite loss, or non-finite weights."""
+
+
+def _finite_module(m: torch.nn.Module) -> bool:
+    return all(torch.isfinite(p).all() for p in m.state_dict().values() if p.is_floating_point())
+
+
+def _any_rank(flag: bool, info: DistInfo) -> bool:
+    """Whether ``flag`` holds on at least one rank (the same answer on every rank)."""
+    return all_reduce_sum(torch.tensor([1.0 if flag else 0.0]), info).item() != 0
+
+
+@dataclass
+class Networks:
+    """The detector and pose network (plain modules: saved and validated), the modules
+    a step runs (DistributedDataParallel wrappers under torchrun, else the same),
+    and their optimiser, scheduler and scaler."""
+
+    pose: torch.nn.Module
+    detector: torch.nn.Module
+    optimizer: torch.optim.Optimizer
+    scheduler: torch.optim.lr_scheduler.LambdaLR
+    scaler: torch.amp.GradScaler
+    amp_dtype: torch.dtype | None  # float16 autocast (CUDA with runtime.amp), else None
+    pose_step: torch.nn.Module
+    detector_step: torch.nn.Module
+
+    @classmethod
+    def build(cls, cfg: TrainConfig, device: torch.device, total_steps: int) -> Networks:
+        """Fresh networks (initialised from torch's global generator, detector first)."""
+        detector = create_detector(cfg.model.detector).to(device)
+        pose = create_pose_net(cfg.model.pose).to(device)
+        optimizer = make_optimizer([*pose.parameters(), *detector.parameters()], cfg)
+        scheduler = make_scheduler(optimizer, total_steps, cfg)
+        use_amp = cfg.runtime.amp and device.type == "cuda"
+        scaler = torch.amp.GradScaler("cuda", enabled=use_amp)
+        amp_dtype = torch.float16 if use_amp else None
+        return cls(pose, detector, optimizer, scheduler, scaler, amp_dtype, pose, detector)
+
+    @property
+    def schedule(self) -> WarmupCosine:
+        """The learning-rate factor (refitted by ``runtime.fit_to_minutes``)."""
+        return self.scheduler.lr_lambdas[0]
+
+    @property
+    def lr(self) -> float:
+        return self.optimizer.param_groups[0]["lr"]
+
+    def load(self, state: dict[str, Any]) -> None:
+        """Weights, optimiser, scheduler and scaler from a checkpoint's state
+        (KeyError, RuntimeError or ValueError when it does not fit)."""
+        self.pose.load_state_dict(state["pose"])
+        self.detector.load_state_dict(state["detector"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.scheduler.load_state_dict(state["scheduler"])
+        self.scaler.load_state_dict(state["scaler"])
+
+    def state(self, out: Path) -> dict[str, Any]:
+        """What :meth:`load` reads; TrainingDiverged when weights are not finite."""
+        for m, name in ((self.pose, "pose"), (self.detector, "detector")):
+            if not _finite_module(m):
+                raise TrainingDiverged(f"{out}: {name} weights are not finite; not saved")
+        return {
+            "pose": self.pose.state_dict(),
+            "detector": self.detector.state_dict(),
+            "optimizer": self.optimizer.state_dict(),
+            "scheduler": self.scheduler.state_dict(),
+            "scaler": self.scaler.state_dict(),
+        }
+
+    def save_weights(self, out: Path, cfg: TrainConfig) -> None:
+        """``pose.safetensors`` and ``detector.safetensors`` with their configs."""
+        for m, kind, conf in (
+            (self.pose, "pose", cfg.model.pose),
+            (self.detector, "detector", cfg.model.detector),
+        ):
+            weights.save_weights(
+                out / f"{kind}.safetensors",
+                m.state_dict(),
+                kind=kind,
+                config=conf.model_dump(mode="json"),
+            )
+
+    def wrap_ddp(self, info: DistInfo, device: torch.device, cfg: TrainConfig) -> None:
+        """Train through DistributedDataParallel when running under torchrun."""
+        if not info.enabled:
+            return
+        from torch.nn.parallel import DistributedDataParallel as DDP
+
+        ids = [device.index] if device.type == "cuda" else None
+        for name, m, size in (
+            ("pose_step", self.pose, cfg.model.pose.input_size),
+            ("detector_step", self.detector, cfg.model.detector.input_size),
+        ):
+            unused = has_unused_parameters(m, size)
+            setattr(self, name, DDP(m, device_ids=ids, find_unused_parameters=unused))
+
+    def sync_buffers(self, info: DistInfo) -> None:
+        """BatchNorm statistics: rank 0's on every rank."""
+        sync_buffers(self.pose, info)
+        sync_buffers(self.detector, info)
+
+    def _loss(self, batch: dict[str, torch.Tensor], cfg: TrainConfig, device: torch.device):
+        amp = self.amp_dtype
+        with torch.autocast(device.type, dtype=amp, enabled=amp is not None):
+            pred = self.pose_step(batch["crop_image"].to(device, non_blocking=True))
+            nbox = self.detector_step(batch["det_image"].to(device, non_blocking=True))
+        target = {k: batch[k].to(device) for k in ("t", "q", "det_box")}
+        return joint_loss(pred, nbox, target, cfg.loss)
+
+    def _optimise(self, loss: torch.Tensor, grad_clip: float, info: DistInfo) -> bool:
+        """Backward pass, clipping and optimiser step; False when the gradients were
+        not finite (then no step was taken)."""
+        opt = self.optimizer
+        opt.zero_grad(set_to_none=True)
+        self.scaler.scale(loss).backward()
+        self.scaler.unscale_(opt)
+        # each network clipped on its own: the detector's larger gradients must not
+        # scale down the pose network's
+        clip = grad_clip or float("inf")
+        gnorm = sum(
+            torch.nn.utils.clip_grad_norm_(list(m.parameters()), clip)
+            for m in (self.pose, self.detector)
+        )
+        ok = True
+        if self.amp_dtype is None:  # with AMP the scaler skips inf/NaN gradients itself
+            ok = not _any_rank(not torch.isfinite(gnorm).item(), info)
+        if ok:
+            self.scaler.step(opt)
+            self.scaler.update()
+        opt.zero_grad(set_to_none=True)
+        return ok
+
+    def train_step(
+        self,
+        batch: dict[str, torch.Tensor],
+        cfg: TrainConfig,
+        device: torch.device,
+        info: DistInfo,
+        *,
+        step: int,
+        loss_hook: LossHook | None = None,
+    ) -> tuple[float, float, float] | None:
+        """One step on ``batch``: ``(loss, pose_loss, detector_loss)``, or None when the
+        batch was skipped as non-finite. The scheduler steps either way.
+        ``loss_hook(step, loss) -> loss`` (tests only) may replace the loss."""
+        buffers = [*self.pose.buffers(), *self.detector.buffers()]
+        # the forward pass updates BatchNorm statistics; a skipped batch must not
+        saved = [b.detach().clone() for b in buffers]
+        loss, lp, ld = self._loss(batch, cfg, device)
+        if loss_hook is not None:
+            loss = loss_hook(step, loss)
+        ok = not _any_rank(not torch.isfinite(loss).item(), info)
+        if ok:
+            ok = self._optimise(loss, cfg.optim.grad_clip, info)
+        if not ok:
+            with torch.no_grad():
+                for b, v in zip(buffers, saved, strict=True):
+                    b.copy_(v)
+            self.optimizer.zero_grad(set_to_none=True)
+        self.scheduler.step()
+        return (loss.item(), lp.item(), ld.item()) if ok else None

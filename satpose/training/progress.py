@@ -1,0 +1,65 @@
+"""Where a run stands: the counters saved in ``last.ckpt`` beside the weights, an
+epoch's running losses, and what a finished (or stopped) run returns."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+
+
+@dataclass
+class TrainResult:
+    """What a finished (or time-capped) run reached."""
+
+    best_score: float
+    best_epoch: int
+    history: list[dict[str, Any]]
+    run_dir: Path
+    steps: int = 0
+    nonfinite_skipped: int = 0
+    finished: bool = True
+    stopped_by: str = ""  # "", "minutes" or "max_steps"
+    models: dict[str, torch.nn.Module] = field(default_factory=dict, repr=False)  # final
+
+
+@dataclass
+class Progress:
+    """Where a run stands; saved in ``last.ckpt`` under these field names."""
+
+    epoch: int = 0
+    batch_in_epoch: int = 0
+    step: int = 0
+    nonfinite_skipped: int = 0
+    best_score: float = math.inf
+    best_epoch: int = -1
+    history: list[dict[str, Any]] = field(default_factory=list)
+    end_step: int = 0  # where the schedule ends (lowered by runtime.fit_to_minutes)
+    fitted: bool = False  # end_step was fitted to the time budget
+
+    def state(self) -> dict[str, Any]:
+        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+
+    @classmethod
+    def from_state(cls, state: dict[str, Any]) -> Progress:
+        p = cls(**{k: state[k] for k in cls.__dataclass_fields__})
+        p.history = list(p.history)
+        return p
+
+
+@dataclass
+class LossMeter:
+    """Sums of ``(loss, pose_loss, detector_loss)`` over an epoch's finite batches."""
+
+    sums: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    n: int = 0
+
+    def add(self, losses: tuple[float, float, float]) -> None:
+        self.sums = [s + v for s, v in zip(self.sums, losses, strict=True)]
+        self.n += 1
+
+    def means(self) -> list[float]:
+        return [s / max(self.n, 1) for s in self.sums]

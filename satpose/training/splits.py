@@ -1,0 +1,79 @@
+"""Which labelled images a run trains and validates on, and its histogram target."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from satpose.config import TrainConfig
+from satpose.data.images import list_images, read_gray
+from satpose.data.labels import Label
+from satpose.data.layout import Dataset, Split
+from satpose.data.preprocess import HistogramMatcher
+from satpose.errors import SatposeError
+
+
+@dataclass(frozen=True)
+class TrainSplits:
+    """Training and validation labels, the splits holding their images, and the
+    names recorded in ``dataset.json``."""
+
+    train: list[Label]
+    val: list[Label]
+    train_split: Split
+    val_split: Split
+    train_name: str
+    val_name: str
+
+
+def _validation_name(ds: Dataset) -> str | None:
+    for n in ds.split_names():
+        if n.split("/")[-1] in ("validation", "val"):
+            return n
+    return None
+
+
+def select_splits(ds: Dataset, cfg: TrainConfig) -> TrainSplits:
+    """Training and validation labels (and their splits), deterministic in the seed.
+
+    Without a validation split, ``data.val_fraction`` of the training split is held
+    out. ``data.max_train_images`` / ``max_val_images`` cap the sizes.
+    """
+    d = cfg.data
+    train_split = ds.split(d.train_split)
+    train = [lb for lb in train_split.labels if lb.has_pose]
+    rng = np.random.default_rng([cfg.seed, 1234])
+    val_name = d.val_split or _validation_name(ds)
+    if val_name is not None:
+        val_split = ds.split(val_name)
+        val = [lb for lb in val_split.labels if lb.has_pose]
+    else:
+        order = rng.permutation(len(train))
+        n_val = max(1, int(round(d.val_fraction * len(train))))
+        if len(train) - n_val < 1:
+            raise SatposeError(f"{ds.root}: too few labelled images to hold out a validation set")
+        val = [train[i] for i in sorted(order[:n_val])]
+        train = [train[i] for i in sorted(order[n_val:])]
+        val_split, val_name = train_split, f"{train_split.name} (held out)"
+    if d.max_train_images is not None and len(train) > d.max_train_images:
+        keep = np.sort(rng.permutation(len(train))[: d.max_train_images])
+        train = [train[i] for i in keep]
+    if d.max_val_images is not None and len(val) > d.max_val_images:
+        val = val[: d.max_val_images]
+    if not train or not val:
+        raise SatposeError(f"{ds.root}: no labelled images in the training or validation split")
+    return TrainSplits(train, val, train_split, val_split, train_split.name, val_name)
+
+
+def build_matcher(ds: Dataset, name: str | None, n: int = 64) -> HistogramMatcher | None:
+    """A :class:`HistogramMatcher` to the images of split ``name`` (or a folder)."""
+    if not name:
+        return None
+    if Path(name).is_dir():
+        paths = list_images([Path(name)])[:n]
+    else:
+        sp = ds.split(name)
+        paths = [sp.image_path(lb) for lb in sp.labels[:n]]
+    return HistogramMatcher.from_images(read_gray(p) for p in paths)

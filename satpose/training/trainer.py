@@ -1,0 +1,396 @@
+"""The training loop: detector and pose network trained jointly, one AdamW.
+
+Each batch carries, per image, the downscaled whole image with its true box (for
+the detector) and a crop about the jittered true box with its pose targets (for
+the pose network); the loss is ``pose_loss + loss.detector_weight *
+detector_loss``. One loop rather than two phases: the pose network never sees
+the detector's output while training (jittered true boxes stand in for it), so
+the two learn independently and one pass over the data trains both.
+
+Exactness: data order comes from :class:`ResumableSampler` (seed, epoch), sample
+randomness from ``(seed, epoch, index)``, dropout from torch's global generator,
+seeded for the run (:func:`satpose.training.runtime.seeded_rng`) and saved and
+restored with everything else, so a run killed and resumed from
+``checkpoints/last.ckpt`` ends with the same weights as one never interrupted.
+
+A batch whose loss (or gradient norm) is NaN/Inf is skipped on every rank and
+counted (its BatchNorm statistics updates are undone too); more than
+``optim.max_nonfinite`` of them end the run with :class:`TrainingDiverged`. Weights
+are checked to be finite before every write.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch.utils.data import DataLoader
+from tqdm.auto import tqdm
+
+from satpose.config import TrainConfig
+from satpose.data.images import read_gray
+from satpose.data.layout import Dataset
+from satpose.errors import SatposeError
+from satpose.evaluation import evaluate_labels
+from satpose.training import checkpoint as ckpt
+from satpose.training.distributed import (
+    ResumableSampler,
+    barrier,
+    broadcast_flag,
+    init_distributed,
+)
+from satpose.training.networks import LossHook, Networks, TrainingDiverged
+from satpose.training.progress import LossMeter, Progress, TrainResult
+from satpose.training.run_folder import (
+    CKPT_NAME,
+    history_row,
+    log_validation,
+    prepare_run_dir,
+    write_history,
+    write_run_records,
+)
+from satpose.training.runtime import resolve_device, seeded_rng
+from satpose.training.schedule import BudgetFitter
+from satpose.training.splits import build_matcher, select_splits
+from satpose.training.torch_data import PoseTrainDataset
+
+__all__ = ["Progress", "TrainResult", "Trainer", "TrainingDiverged", "train_run"]
+
+
+class Trainer:
+    """One run: :meth:`setup` (run folder, data, networks, resume), then :meth:`fit`
+    (epochs of steps, validations, checkpoints). :func:`train_run` does both."""
+
+    def __init__(
+        self,
+        data: Path,
+        out: Path,
+        cfg: TrainConfig,
+        *,
+        minutes: float | None = None,
+        progress: bool = True,
+        loss_hook: LossHook | None = None,
+    ) -> None:
+        self.t_start = time.monotonic()
+        self.data, self.out, self.cfg = Path(data), Path(out), cfg
+        self.device = resolve_device(cfg.runtime.device)
+        self.info = init_distributed(self.device.type)
+        if self.info.enabled and self.device.type == "cuda":
+            self.device = torch.device("cuda", self.info.local_rank)
+        self.minutes = minutes if minutes is not None else cfg.runtime.minutes
+        self.show_progress = progress
+        self.loss_hook = loss_hook
+        self.ds = Dataset.open(self.data)
+        self.splits = select_splits(self.ds, cfg)
+        self.prog = Progress()
+        self.writer: Any = None  # TensorBoard SummaryWriter, rank 0 only
+        self.fitter: BudgetFitter | None = None
+        self.stopped_by = ""
+        self.last_row: dict[str, Any] = {}
+        self._t_prev = 0.0
+
+    # ----------------------------------------------------------------------- setup
+
+    def setup(self, *, resume: bool = True, overwrite: bool = False) -> None:
+        """Check the run folder (``--resume`` / ``--overwrite``), build the data and the
+        networks, resume from ``last.ckpt`` if there is one, write the run records."""
+        resuming = False
+        if self.info.is_main:
+            resuming = prepare_run_dir(self.out, self.cfg, resume=resume, overwrite=overwrite)
+        resuming = broadcast_flag(resuming, self.info)
+        barrier(self.info)
+        self._build_data()
+        self.nets = Networks.build(self.cfg, self.device, self.total_steps)
+        self.prog.end_step = self.total_steps
+        if resuming:
+            self.resume()
+        self.nets.wrap_ddp(self.info, self.device, self.cfg)
+        if self.info.is_main:
+            self._write_records(resuming)
+
+    def _build_data(self) -> None:
+        cfg, sp = self.cfg, self.splits
+        matcher = build_matcher(self.ds, cfg.data.hist_match_target)
+        self.train_ds = PoseTrainDataset(
+            sp.train,
+            sp.train_split.image_path,
+            self.ds.camera,
+            cfg,
+            seed=cfg.seed,
+            matcher=matcher,
+            mask_path=sp.train_split.mask_path,
+        )
+        bs = cfg.data.batch_size
+        if len(self.train_ds) < bs * self.info.world_size:
+            raise SatposeError(
+                f"{self.data}: {len(self.train_ds)} training images, "
+                f"fewer than one batch of {bs} per process"
+            )
+        self.sampler = ResumableSampler(self.train_ds, info=self.info, seed=cfg.seed, batch_size=bs)
+        self.n_batches = self.sampler.batches_per_epoch()
+        self.total_steps = self.n_batches * cfg.optim.epochs
+
+    def resume(self) -> None:
+        """Networks, optimiser, progress and RNG states from ``last.ckpt``."""
+        path = self.out / CKPT_NAME
+        state = ckpt.load_state(path)
+        try:
+            self.nets.load(state)
+        except (KeyError, RuntimeError, ValueError) as e:
+            raise SatposeError(f"{path}: does not fit this config ({e})") from None
+        self.prog = Progress.from_state(state)
+        ckpt.set_rng_state(state["rng"])
+        if state.get("world_size", 1) != self.info.world_size:
+            raise SatposeError(
+                f"{path}: saved with {state.get('world_size')} processes, "
+                f"resumed with {self.info.world_size} (the data order would differ)"
+            )
+
+    def _write_records(self, resuming: bool) -> None:
+        from torch.utils.tensorboard import SummaryWriter
+
+        sp, camera = self.splits, self.ds.camera
+        record = {
+            "path": str(self.data.resolve()),
+            "layout": self.ds.layout,
+            "camera": camera.to_dict(),
+            "train_split": sp.train_name,
+            "val_split": sp.val_name,
+            "n_train": len(sp.train),
+            "n_val": len(sp.val),
+            "hist_match_target": self.cfg.data.hist_match_target,
+        }
+        images = [sp.train_split.image_path(lb) for lb in sp.train[:64]]
+        write_run_records(self.out, self.cfg, record, images, read_gray)
+        purge = self.prog.step if resuming else None
+        self.writer = SummaryWriter(str(self.out / "tb"), purge_step=purge)
+
+    # ----------------------------------------------------------------------- training
+
+    def fit(self) -> TrainResult:
+        """Train to the end of the schedule, or until ``minutes`` / ``runtime.max_steps``
+        (then with a checkpoint to resume from)."""
+        rt = self.cfg.runtime
+        if rt.fit_to_minutes and self.minutes is not None:
+            self.fitter = BudgetFitter(self.minutes, self.t_start, self.total_steps, self.n_batches)
+        self.last_row = self.prog.history[-1] if self.prog.history else {}
+        try:
+            while self.prog.epoch < self.cfg.optim.epochs:
+                outcome, meter = self._run_epoch()
+                if self._end_epoch(outcome, meter):
+                    break
+        finally:
+            if self.writer is not None:
+                self.writer.close()
+        self.nets.sync_buffers(self.info)
+        barrier(self.info)
+        return self._result()
+
+    def _loader(self) -> DataLoader:
+        return DataLoader(
+            self.train_ds,
+            batch_size=self.cfg.data.batch_size,
+            sampler=self.sampler,
+            num_workers=self.cfg.data.workers,
+            pin_memory=self.device.type == "cuda",
+            drop_last=True,
+            persistent_workers=False,
+            # its own generator: the loader draws a base seed per iterator, which
+            # would otherwise shift the global RNG (dropout) on every resume
+            generator=torch.Generator().manual_seed(self.cfg.seed * 1000 + self.prog.epoch),
+        )
+
+    def _run_epoch(self) -> tuple[str, LossMeter]:
+        """The rest of the current epoch; returns why it ended early ("done": the
+        schedule's end, "minutes", "max_steps"; "" at the epoch's end) and its losses."""
+        p = self.prog
+        self.sampler.set_position(p.epoch, p.batch_in_epoch)
+        self.train_ds.set_epoch(p.epoch)
+        meter = LossMeter()
+        bar = tqdm(
+            self._loader(),
+            total=self.n_batches,
+            initial=p.batch_in_epoch,
+            desc=f"epoch {p.epoch + 1}/{self.cfg.optim.epochs}",
+            disable=not (self.show_progress and self.info.is_main),
+            leave=False,
+            dynamic_ncols=True,
+        )
+        self._t_prev = time.monotonic()
+        outcome = ""
+        for batch in bar:
+            self._step(batch, meter)
+            self._report(bar, meter)
+            outcome = self._after_step()
+            if outcome:
+                break
+        bar.close()
+        return outcome, meter
+
+    def _step(self, batch: dict[str, torch.Tensor], meter: LossMeter) -> None:
+        p = self.prog
+        losses = self.nets.train_step(
+            batch, self.cfg, self.device, self.info, step=p.step, loss_hook=self.loss_hook
+        )
+        if losses is None:
+            self._count_skipped()
+        else:
+            meter.add(losses)
+        p.step += 1
+        p.batch_in_epoch += 1
+
+    def _count_skipped(self) -> None:
+        p, limit = self.prog, self.cfg.optim.max_nonfinite
+        p.nonfinite_skipped += 1
+        if self.writer is not None:
+            self.writer.add_scalar("train/nonfinite_skipped", p.nonfinite_skipped, p.step)
+        if p.nonfinite_skipped > limit:
+            raise TrainingDiverged(
+                f"{self.out}: {p.nonfinite_skipped} batches with non-finite loss or gradients "
+                f"(more than optim.max_nonfinite = {limit}); lower optim.lr or check the data"
+            )
+
+    def _report(self, bar: Any, meter: LossMeter) -> None:
+        """Training losses to TensorBoard every ``runtime.log_every`` steps; the bar's text."""
+        if not meter.n:
+            return
+        step, means = self.prog.step, meter.means()
+        if self.writer is not None and step % self.cfg.runtime.log_every == 0:
+            for name, v in zip(("loss", "pose_loss", "detector_loss"), means, strict=True):
+                self.writer.add_scalar(f"train/{name}", v, step)
+            self.writer.add_scalar("train/lr", self.nets.lr, step)
+        post = {"loss": f"{means[0]:.4f}"}
+        if self.last_row.get("val_speed_score") is not None:
+            post["val"] = f"{self.last_row['val_speed_score']:.4f}"
+        bar.set_postfix(post, refresh=False)
+
+    def _after_step(self) -> str:
+        """Why to stop now ("done", "minutes", "max_steps") or ""; refits the schedule
+        to the time budget and writes the periodic checkpoint."""
+        p, rt = self.prog, self.cfg.runtime
+        time_up = self.minutes is not None and time.monotonic() - self.t_start > 60.0 * self.minutes
+        time_up = broadcast_flag(time_up, self.info)
+        max_up = rt.max_steps is not None and p.step >= rt.max_steps
+        if self.fitter is not None:
+            self._refit(self.fitter)
+        if p.step >= p.end_step:
+            return "done"
+        if time_up or max_up:
+            return "minutes" if time_up else "max_steps"
+        if p.step % rt.checkpoint_every == 0:
+            self.save()
+        return ""
+
+    def _refit(self, fitter: BudgetFitter) -> None:
+        p, now = self.prog, time.monotonic()
+        fitter.add_step(now - self._t_prev, p.step)
+        self._t_prev = now
+        if fitter.due():
+            new_end = fitter.end_step(p.step, self.info)
+            if new_end != p.end_step:
+                p.end_step, p.fitted = new_end, True
+                self.nets.schedule.refit(new_end)
+
+    def _end_epoch(self, outcome: str, meter: LossMeter) -> bool:
+        """Validate and checkpoint after :meth:`_run_epoch`; True when the run stops."""
+        p, epochs = self.prog, self.cfg.optim.epochs
+        if outcome == "done":
+            # the fitted schedule may end mid-epoch: that epoch's validation is the last
+            ep = p.epoch if p.batch_in_epoch < self.n_batches else epochs - 1
+            p.epoch, p.batch_in_epoch = epochs, 0
+            self.validate(ep, meter)
+            self.save(finished=True)
+            return True
+        if outcome:
+            self.stopped_by = outcome
+            if outcome == "minutes" and p.batch_in_epoch < self.n_batches:
+                self.validate(p.epoch, meter)
+            self.save()
+            return True
+        ep_done = p.epoch
+        p.epoch, p.batch_in_epoch = p.epoch + 1, 0
+        if (ep_done + 1) % self.cfg.runtime.val_every == 0 or p.epoch >= epochs:
+            self.validate(ep_done, meter)
+        self.save(finished=p.epoch >= epochs)
+        return False
+
+    # ----------------------------------------------------------------------- validation, saving
+
+    def validate(self, epoch: int, meter: LossMeter) -> dict[str, Any]:
+        """Score the validation split, keep the best weights, append a history row."""
+        self.nets.sync_buffers(self.info)  # BatchNorm statistics: rank 0's everywhere
+        t_val = time.monotonic()
+        cfg, sp = self.cfg, self.splits
+        nets = self.nets
+        model = (nets.detector, nets.pose)
+        summ, _ = evaluate_labels(model, sp.val, sp.val_split, self.ds.camera, cfg, self.device)
+        if self.fitter is not None:
+            self.fitter.add_validation(time.monotonic() - t_val)
+        p, score = self.prog, summ["speed_score"]
+        if score is not None and math.isfinite(score) and score < p.best_score:
+            p.best_score, p.best_epoch = float(score), epoch
+            if self.info.is_main:
+                nets.save_weights(self.out, cfg)
+        elapsed = round(time.monotonic() - self.t_start, 1)
+        row = history_row(epoch, p.step, nets.lr, meter.means(), p.nonfinite_skipped, summ, elapsed)
+        p.history.append(row)
+        self.last_row = row
+        if self.info.is_main:
+            write_history(self.out / "history.csv", p.history)
+            if self.writer is not None:
+                log_validation(self.writer, row, p.step)
+        return row
+
+    def save(self, finished: bool = False) -> None:
+        """``last.ckpt``: networks, optimiser, progress, RNG states (every rank checks
+        the weights are finite; rank 0 writes)."""
+        state = {
+            **self.nets.state(self.out),
+            **self.prog.state(),
+            "rng": ckpt.rng_state(),
+            "world_size": self.info.world_size,
+            "finished": finished,
+        }
+        if self.info.is_main:
+            ckpt.save_state(self.out / CKPT_NAME, state)
+
+    def _result(self) -> TrainResult:
+        p = self.prog
+        return TrainResult(
+            best_score=p.best_score,
+            best_epoch=p.best_epoch,
+            history=p.history,
+            run_dir=self.out,
+            steps=p.step,
+            nonfinite_skipped=p.nonfinite_skipped,
+            finished=p.epoch >= self.cfg.optim.epochs,
+            stopped_by=self.stopped_by,
+            models={"pose": self.nets.pose, "detector": self.nets.detector},
+        )
+
+
+def train_run(
+    data: Path,
+    out: Path,
+    cfg: TrainConfig,
+    *,
+    minutes: float | None = None,
+    resume: bool = True,
+    overwrite: bool = False,
+    progress: bool = True,
+    loss_hook: LossHook | None = None,
+) -> TrainResult:
+    """Train detector + pose network on dataset ``data`` into run folder ``out``.
+
+    Torch's, NumPy's and Python's global generators are seeded from ``cfg.seed`` for
+    the run and given back as they were (:func:`~satpose.training.runtime.seeded_rng`);
+    thread counts are the caller's (:func:`~satpose.training.runtime.configure_process`).
+    ``loss_hook(step, loss) -> loss`` (tests only) may replace a batch's loss.
+    """
+    with seeded_rng(cfg.seed):
+        trainer = Trainer(data, out, cfg, minutes=minutes, progress=progress, loss_hook=loss_hook)
+        trainer.setup(resume=resume, overwrite=overwrite)
+        return trainer.fit()
