@@ -2,7 +2,8 @@
 
     python bench/bench_geometry_metrics.py [--n 15000]
 
-Prints: the time to score N poses (all metrics and the per-image table) and to
+Prints: the time to score N poses (all metrics and the per-image table), to write
+``per_image.csv`` and read it back as columns (what a report reads), and to
 project Tango's 11 keypoints under N poses, against a loop of cv2.projectPoints;
 the largest difference to OpenCV; the rotation-error accuracy of the atan2 form
 against the plain 2 arccos |<q1, q2>| near 0 and 180 deg; the back-projection
@@ -13,7 +14,9 @@ from __future__ import annotations
 
 import argparse
 import math
+import tempfile
 import time
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -28,7 +31,14 @@ from satpose.geometry import (
     random_quaternions,
     to_scipy,
 )
-from satpose.metrics import per_image_table, rotation_error_rad, speed_score, summarize
+from satpose.metrics import (
+    PerImage,
+    per_image_table,
+    rotation_error_rad,
+    speed_score,
+    summarize,
+    write_per_image_csv,
+)
 from satpose.tango import KEYPOINTS
 
 
@@ -60,6 +70,12 @@ def main() -> None:
     print(f"speed_score (SPEED+), {n} poses: {t * 1e3:.2f} ms")
     t, _ = timed(lambda: summarize(per_image_table(names, q_est, r_est, q_gt, r_gt)))
     print(f"per_image_table + summarize, {n} poses: {t * 1e3:.1f} ms")
+    rows = per_image_table(names, q_est, r_est, q_gt, r_gt)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "per_image.csv"
+        t_w, _ = timed(lambda: write_per_image_csv(path, rows))
+        t_r, _ = timed(lambda: PerImage.read(path))
+    print(f"per_image.csv, {n} rows: write {t_w * 1e3:.0f} ms, read as columns {t_r * 1e3:.0f} ms")
 
     cam = Camera.speedplus()
     t_ours, uv = timed(lambda: project_points(KEYPOINTS, q_gt, r_gt, cam))

@@ -27,7 +27,8 @@ def command(
     RUN/report/report.html (one self-contained file that opens offline) and report.md
     with figures/*.png.
     """
-    from satpose.report.report import build_report, table2_text
+    from satpose.metrics import table2_text
+    from satpose.report.report import build_report
 
     files = build_report(
         run, split=split, out=out, data=data, study=study, progress=lambda m: typer.echo(f"  {m}")

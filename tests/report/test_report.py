@@ -19,14 +19,11 @@ from satpose.data import Label, write_split
 from satpose.geometry import Camera, random_quaternions
 from satpose.geometry.quaternion import angle_between
 from satpose.inference.predict import camera_to_dict
+from satpose.metrics import PER_IMAGE_COLUMNS, PerImage, per_image_table
 from satpose.report import figures as F
-from satpose.report.report import (
-    PAPER_TABLE2,
-    build_report,
-    find_study,
-    gallery_picks,
-    tuning_section,
-)
+from satpose.report.inputs import find_study
+from satpose.report.report import build_report, table2_text
+from satpose.report.sections import gallery_picks, tuning_section
 from satpose.tango import KEYPOINTS
 
 CAM = Camera.speed().scaled(192, 120)
@@ -67,7 +64,7 @@ def make_run(root: Path, n: int = 40, seed: int = 0, study: bool = True) -> Path
     ev.mkdir(parents=True)
     with (ev / "per_image.csv").open("w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(F.PER_IMAGE_COLUMNS)
+        w.writerow(PER_IMAGE_COLUMNS)
         for i in range(n):
             w.writerow([f"img{i:03d}.png", *q_gt[i], *r_gt[i], *q_est[i], *r_est[i], *b_gt[i],
                         *b_est[i], iou[i], np.degrees(e_q[i]), e_t[i], e_t[i] / dist[i],
@@ -120,6 +117,14 @@ def _images(html_text: str) -> dict[str, bytes]:
     return {name: base64.b64decode(b64) for name, b64 in found}
 
 
+#: Table II of the paper (Mean / Median IoU, e_R in deg, e_T in m), as printed there.
+PAPER_ROWS = (
+    ("SPN", "0.8582", "0.8908", "8.4254", "7.0689", "0.2937", "0.1803"),
+    ("HRNet+PE", "0.9534", "0.9634", "0.7277", "0.5214", "0.0359", "0.0147"),
+    ("URSONet", "-", "-", "3.1036", "2.6205", "2.1890", "1.2718"),
+    ("Proposed (paper)", "0.9610", "0.9727", "0.6812", "0.5027", "0.0320", "0.0144"),
+)
+
 EXPECTED = {
     "fig09_head_position", "fig10_tail_position", "fig11_position_error",
     "fig12_attitude_error", "fig13_errors_vs_distance", "fig14_relative_distance_error",
@@ -159,15 +164,53 @@ def test_head_point_positions_follow_the_pose():
     r = np.array([[0.0, 0, 10], [1.0, 2, 10]])
     p = F.point_positions(q, r, F.HEAD_POINT_BODY)
     np.testing.assert_allclose(p, [[0, 0, 10.3215], [1, 2, 9.6785]], atol=1e-12)
+    q[1] = np.nan  # a diverged estimate has no position, the others keep theirs
+    p = F.point_positions(q, r, F.HEAD_POINT_BODY)
+    np.testing.assert_allclose(p[0], [0, 0, 10.3215], atol=1e-12)
+    assert np.isnan(p[1]).all()
 
 
-def test_per_image_missing_column_is_a_one_line_error(tmp_path):
+def test_a_bad_or_empty_per_image_table_is_a_one_line_error(tmp_path):
     from satpose.errors import SatposeError
 
-    p = tmp_path / "per_image.csv"
+    run = tmp_path / "run"
+    p = run / "eval" / "test" / "per_image.csv"
+    p.parent.mkdir(parents=True)
     p.write_text("filename,qw_gt\na.png,1\n")
-    with pytest.raises(SatposeError, match="per_image.csv: missing column"):
-        F.PerImage.read(p)
+    with pytest.raises(SatposeError, match="per_image.csv: not a per-image table"):
+        build_report(run)
+    p.write_text(",".join(PER_IMAGE_COLUMNS) + "\n")
+    with pytest.raises(SatposeError, match="per_image.csv: no rows"):
+        build_report(run)
+
+
+def _table(n: int = 30) -> PerImage:
+    rng = np.random.default_rng(1)
+    q = random_quaternions(n, rng)
+    r = np.c_[rng.normal(0, 0.5, (n, 2)), rng.uniform(3, 30, n)]
+    return PerImage.of(per_image_table([f"{i}.png" for i in range(n)], q, r + 0.1, q, r))
+
+
+def test_distance_figures_axes_and_titles():
+    t = _table()
+    (a13, *_), (a14,), (a15,) = (
+        f(t).axes
+        for f in (F.fig_errors_vs_distance, F.fig_relative_distance_error,
+                  F.fig_relative_attitude_error)
+    )  # fmt: skip
+    assert (a13.get_xscale(), a13.get_yscale(), a13.get_xlabel()) == (
+        "linear",
+        "log",
+        "true distance (m)",
+    )
+    assert (a14.get_xscale(), a14.get_yscale()) == ("log", "log")
+    assert (a15.get_xscale(), a15.get_yscale()) == ("linear", "log")
+    assert a14.get_ylabel() == "relative distance error"
+    assert a15.get_title() == "Relative attitude error over mean true distance"
+    assert a14.get_xlabel() == a15.get_xlabel() == "mean true distance (m)"
+    # the mean line is the mean of each distance bin (here every relative error)
+    b = F.bin_by_distance(t["distance_m"], t["e_t_rel"], 10)
+    np.testing.assert_allclose(a14.lines[0].get_ydata(), b.mean)
 
 
 @pytest.fixture(scope="module")
@@ -187,15 +230,39 @@ def test_report_has_table2_every_figure_and_markdown(built):
     m = json.loads((run / "eval/test/metrics.json").read_text())
     assert f"{m['table2']['mean_rot_deg']:.4f}" in text
     assert f"{m['speed_score']:.5f}" in text
-    for name, vals in PAPER_TABLE2.items():
-        assert name in text and f"{vals[2]:.4f}" in text
-    assert "0.6812" in text and "0.9727" in text
+    for row in PAPER_ROWS:
+        assert f"<tr><td>{'</td><td>'.join(row)}" in text
     assert 'src="http' not in text and "<link" not in text  # nothing to fetch
     md = files.markdown.read_text()
     for name in EXPECTED:
         assert f"(figures/{name}.png)" in md
         assert (files.markdown.parent / "figures" / f"{name}.png").is_file()
     assert "| This run |" in md
+    for row in PAPER_ROWS:
+        assert f"| {' | '.join(row)} |" in md
+
+
+def test_report_from_rows_shows_a_diverged_pose_as_missing(tmp_path):
+    run = make_run(tmp_path, n=6, study=False)
+    (run / "eval/test/metrics.json").unlink()  # Table II computed from the rows
+    csv_path = run / "eval/test/per_image.csv"
+    lines = csv_path.read_text().splitlines()
+    cells = lines[3].split(",")
+    for c in ("qw_est", "qx_est", "qy_est", "qz_est", "e_rot_deg", "score_speed",
+              "score_speedplus"):  # fmt: skip
+        cells[PER_IMAGE_COLUMNS.index(c)] = ""  # a diverged network's quaternion
+    lines[3] = ",".join(cells)
+    csv_path.write_text("\n".join(lines) + "\n")
+    files = build_report(run, out=tmp_path / "rep")
+    md = files.markdown.read_text()
+    ours = next(line for line in md.splitlines() if line.startswith("| This run |"))
+    cells = [c.strip() for c in ours.strip("|").split("|")]
+    assert cells[3:5] == ["-", "-"]  # mean / median rotation error
+    assert all(c != "-" for c in cells[1:3] + cells[5:])  # IoU and translation are fine
+    assert "SPEED score (mean e_q + relative e_t): **-**" in md
+    assert files.metrics["speed_score"] is None
+    assert "mean rotation error (deg)" in table2_text(files.metrics)
+    assert table2_text(files.metrics).splitlines()[2].split()[-1] == "-"
 
 
 def test_report_without_images_history_or_study_still_renders(tmp_path):

@@ -1,0 +1,106 @@
+"""The paper's Table II (mean / median IoU, rotation and translation error): its
+columns, the paper's published rows, and the text forms of a summary's Table II."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any, NamedTuple
+
+
+class Table2Column(NamedTuple):
+    """One Table II column: key in ``summary["table2"]``, header as in the paper,
+    label for the terminal list (:func:`table2_text`), decimals shown."""
+
+    key: str
+    header: str
+    label: str
+    decimals: int = 4
+
+
+TABLE2_COLUMNS: tuple[Table2Column, ...] = (
+    Table2Column("mean_iou", "Mean IoU", "mean IoU"),
+    Table2Column("median_iou", "Median IoU", "median IoU"),
+    Table2Column("mean_rot_deg", "Mean e_R (deg)", "mean rotation error (deg)"),
+    Table2Column("median_rot_deg", "Median e_R (deg)", "median rotation error (deg)"),
+    Table2Column("mean_t_m", "Mean e_T (m)", "mean translation error (m)"),
+    Table2Column("median_t_m", "Median e_T (m)", "median translation error (m)"),
+)
+TABLE2_HEADER: tuple[str, ...] = ("Method", *(c.header for c in TABLE2_COLUMNS))
+SCORE_DECIMALS = 5
+
+
+def _table2_row(*values: float | None) -> dict[str, float | None]:
+    return dict(zip((c.key for c in TABLE2_COLUMNS), values, strict=True))
+
+
+#: The paper's Table II rows, for side-by-side reports (None: not reported).
+PAPER_TABLE2: dict[str, dict[str, float | None]] = {
+    "SPN": _table2_row(0.8582, 0.8908, 8.4254, 7.0689, 0.2937, 0.1803),
+    "HRNet+PE": _table2_row(0.9534, 0.9634, 0.7277, 0.5214, 0.0359, 0.0147),
+    "URSONet": _table2_row(None, None, 3.1036, 2.6205, 2.1890, 1.2718),
+    "Proposed (paper)": _table2_row(0.9610, 0.9727, 0.6812, 0.5027, 0.0320, 0.0144),
+}
+
+
+def format_number(value: Any, decimals: int = 4) -> str:
+    """``value`` with ``decimals`` decimals; ``-`` when it has none (None, NaN, inf)."""
+    if value is None or not math.isfinite(float(value)):
+        return "-"
+    return f"{float(value):.{decimals}f}"
+
+
+def table2_rows(
+    entries: Iterable[tuple[str, Mapping[str, float | None]]],
+) -> list[tuple[str, ...]]:
+    """Table II cells (under :data:`TABLE2_HEADER`) of ``(method, table2 values)`` pairs."""
+    return [
+        (name, *(format_number(vals.get(c.key), c.decimals) for c in TABLE2_COLUMNS))
+        for name, vals in entries
+    ]
+
+
+def format_table2(
+    summary: Mapping[str, Any],
+    *,
+    method: str = "satpose",
+    compare: Mapping[str, Mapping[str, float | None]] | None = None,
+) -> str:
+    """Plain-text table laid out like the paper's Table II, then the scores.
+
+    ``compare`` adds rows above ours (e.g. :data:`PAPER_TABLE2`); missing values
+    print as ``-``.
+    """
+    cells = table2_rows([*(compare or {}).items(), (method, summary["table2"])])
+    headers = TABLE2_HEADER
+    widths = [max(len(r[i]) for r in [headers, *cells]) for i in range(len(headers))]
+
+    def line(r: Sequence[str]) -> str:
+        return "  ".join(
+            r[i].ljust(widths[i]) if i == 0 else r[i].rjust(widths[i]) for i in range(len(r))
+        )
+
+    out = [line(headers), "  ".join("-" * w for w in widths), *(line(r) for r in cells)]
+
+    def num(key: str) -> str:
+        return format_number(summary.get(key), SCORE_DECIMALS)
+
+    where = " ".join(x for x in (summary.get("dataset", ""), summary.get("split", "")) if x)
+    out.append("")
+    out.append(
+        f"{method}: n = {summary['n']}{f' ({where})' if where else ''}, "
+        f"SPEED score {num('speed_score')}, SPEED+ score {num('speedplus_score')}, "
+        f"relative e_T mean {num('mean_t_rel')} / median {num('median_t_rel')}"
+    )
+    return "\n".join(out)
+
+
+def table2_text(summary: Mapping[str, Any]) -> str:
+    """A summary's Table II and scores as an aligned list (for the terminal)."""
+    t2 = summary.get("table2", {})
+    items = [(c.label, format_number(t2.get(c.key), c.decimals)) for c in TABLE2_COLUMNS]
+    items += [
+        ("SPEED score", format_number(summary.get("speed_score"), SCORE_DECIMALS)),
+        ("SPEED+ score", format_number(summary.get("speedplus_score"), SCORE_DECIMALS)),
+    ]
+    return "\n".join(f"  {name:<30} {value:>10}" for name, value in items)
