@@ -17,8 +17,7 @@ import torch
 
 from satpose.config import TrainConfig
 from satpose.errors import SatposeError
-from satpose.model import weights
-from satpose.model.registry import create_detector, create_pose_net
+from satpose.model import create_detector, create_pose_net, weights
 from satpose.training.distributed import (
     DistInfo,
     all_reduce_sum,
