@@ -133,13 +133,14 @@ class TrainConfig(_Strict):
         return yaml.safe_dump(self.to_dict(), sort_keys=False)
 
 
-def _format_errors(e: ValidationError, source: str) -> str:
+def format_errors(e: ValidationError, source: str, what: str = "config") -> str:
+    """One line naming each bad key of a pydantic validation error."""
     parts = []
     for err in e.errors():
         key = ".".join(str(p) for p in err["loc"]) or "(top level)"
         msg = "unknown key" if err["type"] == "extra_forbidden" else err["msg"]
         parts.append(f"{key}: {msg}")
-    return f"{source}: invalid config ({'; '.join(parts)})"
+    return f"{source}: invalid {what} ({'; '.join(parts)})"
 
 
 def validate_config(data: dict[str, Any], *, source: str = "config") -> TrainConfig:
@@ -149,7 +150,7 @@ def validate_config(data: dict[str, Any], *, source: str = "config") -> TrainCon
     try:
         return TrainConfig.model_validate(data)
     except ValidationError as e:
-        raise SatposeError(_format_errors(e, source)) from None
+        raise SatposeError(format_errors(e, source)) from None
 
 
 def deep_merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
@@ -163,18 +164,20 @@ def deep_merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def read_yaml(path: Path) -> dict[str, Any]:
+def read_yaml(path: Path, what: str = "config") -> dict[str, Any]:
+    """The mapping in YAML file ``path`` ({} when empty); SatposeError naming the
+    file (and ``what`` it should hold) when it cannot be read or is no mapping."""
     path = Path(path)
     try:
         data = yaml.safe_load(path.read_text())
     except OSError as e:
-        raise SatposeError(f"{path}: cannot read config ({e.strerror or e})") from None
+        raise SatposeError(f"{path}: cannot read {what} ({e.strerror or e})") from None
     except yaml.YAMLError as e:
         raise SatposeError(f"{path}: not valid YAML ({str(e).splitlines()[0]})") from None
     if data is None:
         return {}
     if not isinstance(data, dict):
-        raise SatposeError(f"{path}: a config must be a YAML mapping, got {type(data).__name__}")
+        raise SatposeError(f"{path}: a {what} must be a YAML mapping, got {type(data).__name__}")
     return data
 
 

@@ -281,53 +281,29 @@ def _pose_problems(labels: list[Label], shown: str, camera: Camera) -> list[Prob
     q_off = ~q_nan & ~q_zero & (np.abs(norm - 1.0) > QUAT_NORM_TOL)
     r_bad = ~np.all(np.isfinite(r), axis=1)
     behind = ~r_bad & (r[:, 2] <= 0)
-    for j in np.flatnonzero(q_nan):
-        out.append(
-            Problem(
-                shown, "quaternion is NaN or infinite", "quaternion_nan", labels[idx[j]].filename
-            )
-        )
-    for j in np.flatnonzero(q_zero):
-        out.append(Problem(shown, "quaternion is zero", "quaternion_zero", labels[idx[j]].filename))
-    for j in np.flatnonzero(q_off):
-        out.append(
-            Problem(
-                shown,
-                f"quaternion norm {norm[j]:.6g} is not 1 (tolerance {QUAT_NORM_TOL:g})",
-                "quaternion_not_unit",
-                labels[idx[j]].filename,
-            )
-        )
-    for j in np.flatnonzero(r_bad):
-        out.append(
-            Problem(
-                shown,
-                "translation is NaN or infinite",
-                "translation_nonfinite",
-                labels[idx[j]].filename,
-            )
-        )
-    for j in np.flatnonzero(behind):
-        out.append(
-            Problem(
-                shown,
-                f"translation z = {r[j, 2]:.6g} m: behind the camera",
-                "behind_camera",
-                labels[idx[j]].filename,
-            )
-        )
     good = ~(q_nan | q_zero | r_bad | behind)
+    outside = np.zeros_like(good)
     if np.any(good):
-        inside = keypoints_in_frame(q[good], r[good], camera)
-        for j in np.flatnonzero(good)[~inside.any(axis=1)]:
-            out.append(
-                Problem(
-                    shown,
-                    f"spacecraft fully outside the frame (r = {np.round(r[j], 3).tolist()} m)",
-                    "outside_frame",
-                    labels[idx[j]].filename,
-                )
-            )
+        outside[good] = ~keypoints_in_frame(q[good], r[good], camera).any(axis=1)
+    checks = (  # (which labels, problem code, message for label j), in report order
+        (q_nan, "quaternion_nan", lambda j: "quaternion is NaN or infinite"),
+        (q_zero, "quaternion_zero", lambda j: "quaternion is zero"),
+        (
+            q_off,
+            "quaternion_not_unit",
+            lambda j: f"quaternion norm {norm[j]:.6g} is not 1 (tolerance {QUAT_NORM_TOL:g})",
+        ),
+        (r_bad, "translation_nonfinite", lambda j: "translation is NaN or infinite"),
+        (behind, "behind_camera", lambda j: f"translation z = {r[j, 2]:.6g} m: behind the camera"),
+        (
+            outside,
+            "outside_frame",
+            lambda j: f"spacecraft fully outside the frame (r = {np.round(r[j], 3).tolist()} m)",
+        ),
+    )
+    for mask, code, message in checks:
+        for j in np.flatnonzero(mask):
+            out.append(Problem(shown, message(j), code, labels[idx[j]].filename))
     return out
 
 

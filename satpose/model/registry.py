@@ -60,19 +60,17 @@ def list_models(kind: str | None = None) -> list[str]:
     return names
 
 
+def _create(table: dict[str, Callable], cfg, what: str):
+    if cfg.name not in table:
+        raise ValueError(f"unknown {what} {cfg.name!r}; known: {sorted(table)}")
+    return table[cfg.name](cfg)
+
+
 def create_pose_net(cfg: PoseNetConfig | dict | None = None):
     """Build the pose network named by ``cfg.name`` (randomly initialised)."""
-    pose, _ = _tables()
-    cfg = PoseNetConfig.model_validate(cfg or {})
-    if cfg.name not in pose:
-        raise ValueError(f"unknown pose model {cfg.name!r}; known: {sorted(pose)}")
-    return pose[cfg.name](cfg)
+    return _create(_tables()[0], PoseNetConfig.model_validate(cfg or {}), "pose model")
 
 
 def create_detector(cfg: DetectorConfig | dict | None = None):
     """Build the detector named by ``cfg.name`` (randomly initialised)."""
-    _, detector = _tables()
-    cfg = DetectorConfig.model_validate(cfg or {})
-    if cfg.name not in detector:
-        raise ValueError(f"unknown detector {cfg.name!r}; known: {sorted(detector)}")
-    return detector[cfg.name](cfg)
+    return _create(_tables()[1], DetectorConfig.model_validate(cfg or {}), "detector")

@@ -9,9 +9,9 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from satpose.config.schema import format_errors, read_yaml
 from satpose.errors import SatposeError
 
 DEFAULT_CONFIG = Path(__file__).parent / "default.yaml"
@@ -109,20 +109,8 @@ class TuneConfig(_Strict):
 def load_tune_config(path: Path | None = None) -> TuneConfig:
     """Read and validate a tune YAML (the packaged default when ``path`` is None)."""
     path = Path(path) if path is not None else DEFAULT_CONFIG
-    try:
-        data = yaml.safe_load(path.read_text())
-    except OSError as e:
-        raise SatposeError(f"{path}: cannot read tune config ({e.strerror or e})") from None
-    except yaml.YAMLError as e:
-        raise SatposeError(f"{path}: not valid YAML ({str(e).splitlines()[0]})") from None
-    if not isinstance(data, dict):
-        raise SatposeError(f"{path}: a tune config must be a YAML mapping")
+    data = read_yaml(path, what="tune config")
     try:
         return TuneConfig.model_validate(data)
     except ValidationError as e:
-        parts = []
-        for err in e.errors():
-            key = ".".join(str(p) for p in err["loc"]) or "(top level)"
-            msg = "unknown key" if err["type"] == "extra_forbidden" else err["msg"]
-            parts.append(f"{key}: {msg}")
-        raise SatposeError(f"{path}: invalid tune config ({'; '.join(parts)})") from None
+        raise SatposeError(format_errors(e, str(path), what="tune config")) from None
