@@ -12,15 +12,6 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-# The crop windows and their resampling live in satpose.geometry.crop (re-exported).
-from satpose.geometry.crop import (  # noqa: F401
-    CropBox,
-    CropTransform,
-    apply_crop,
-    crop_box,
-    crop_window,
-)
-
 # --------------------------------------------------------------------------- intensity
 
 

@@ -7,7 +7,6 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from satpose.data.preprocess import CropTransform, crop_window
 from satpose.geometry import (
     Camera,
     angle_between,
@@ -16,6 +15,7 @@ from satpose.geometry import (
     project_points,
     random_quaternions,
 )
+from satpose.geometry.crop import CropTransform, crop_window
 from satpose.model.pose_param import (
     decode_pose,
     egocentric_to_allocentric,
