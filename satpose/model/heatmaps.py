@@ -52,8 +52,9 @@ def decode_heatmaps(
     The peak is the arg-max cell; a Newton step on the logits over its 3x3
     neighbourhood refines it (kept within one cell of the peak, and skipped where the
     neighbourhood is flat or saddle-shaped, so that it cannot throw the peak off).
-    The confidence is the softmax mass within ``radius`` cells of the peak: near 1 for a sharp single peak, low for a spread or
-    split one (a keypoint the network is unsure of, or a flip it cannot decide).
+    The confidence is the softmax mass within ``radius`` cells of the peak: near 1
+    for a sharp single peak, low for a spread or split one (a keypoint the network
+    is unsure of, or a flip it cannot decide).
     """
     z = np.asarray(logits, dtype=np.float64)
     *lead, h, w = z.shape
