@@ -56,7 +56,7 @@ def read_text(path: str | Path) -> str:
     try:
         return path.read_text(encoding="utf-8")
     except FileNotFoundError as e:
-        raise SatposeError(f"{path}: file not found") from e
+        raise SatposeError(f"{path}: cannot read (file not found)") from e
     except (OSError, UnicodeDecodeError) as e:
         raise SatposeError(f"{path}: cannot read ({e})") from e
 
@@ -68,4 +68,4 @@ def read_json(path: str | Path) -> Any:
     try:
         return json.loads(text)
     except json.JSONDecodeError as e:
-        raise SatposeError(f"{path}: invalid JSON ({e})") from e
+        raise SatposeError(f"{path}: not valid JSON ({e})") from e

@@ -3,12 +3,12 @@ numpy callables, and the pipeline of a run folder."""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
 from satpose.errors import SatposeError
+from satpose.fileio import read_json
 from satpose.geometry import Camera
 from satpose.inference.pipeline import Backend, Pipeline, PipelineSettings
 
@@ -43,11 +43,9 @@ def torch_pipeline(detector, pose_net, cfg, device="cpu", *, amp: bool = False) 
 def run_camera(run: Path) -> Camera:
     """The camera recorded in ``RUN/dataset.json`` at training time."""
     path = Path(run) / "dataset.json"
+    d = read_json(path)
     try:
-        d = json.loads(path.read_text())
         return Camera.from_dict(d["camera"])
-    except OSError as e:
-        raise SatposeError(f"{path}: cannot read ({e.strerror or e})") from None
     except (ValueError, KeyError, TypeError) as e:
         raise SatposeError(f"{path}: not a satpose dataset record ({e!r})") from None
 

@@ -4,7 +4,6 @@ JSON and CSV files, the tuning study and the dataset images for the gallery."""
 from __future__ import annotations
 
 import csv
-import json
 import math
 from collections.abc import Callable
 from pathlib import Path
@@ -13,6 +12,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from satpose.errors import SatposeError
+from satpose.fileio import read_json
 
 if TYPE_CHECKING:
     from satpose.geometry import Camera
@@ -40,15 +40,6 @@ def eval_dir(run: Path, split: str | None) -> Path:
             if d.name == pref or d.name.endswith("_" + pref):
                 return d
     return found[0]
-
-
-def read_json(path: Path) -> dict:
-    try:
-        return json.loads(path.read_text())
-    except OSError as e:
-        raise SatposeError(f"{path}: cannot read ({e.strerror or e})") from e
-    except ValueError as e:
-        raise SatposeError(f"{path}: not valid JSON ({e})") from e
 
 
 def read_history(path: str | Path) -> dict[str, np.ndarray]:

@@ -16,9 +16,9 @@ from pathlib import Path
 from typing import Any
 
 from satpose.errors import SatposeError
-from satpose.fileio import atomic_write_bytes
+from satpose.fileio import atomic_write_bytes, read_json
 from satpose.metrics import PerImage, summarize, table2_text
-from satpose.report.inputs import eval_dir, find_study, image_source, read_json
+from satpose.report.inputs import eval_dir, find_study, image_source
 from satpose.report.render import Section, render_html, render_markdown
 from satpose.report.sections import (
     figure_sections,

@@ -10,10 +10,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from satpose.fileio import read_json
 from satpose.metrics import PAPER_TABLE2, TABLE2_HEADER, PerImage, format_number, table2_rows
 from satpose.metrics.table2 import SCORE_DECIMALS
 from satpose.report import figures as F
-from satpose.report.inputs import Locate, read_csv_table, read_history, read_json
+from satpose.report.inputs import Locate, read_csv_table, read_history
 from satpose.report.render import RUN_ROW, Section
 
 if TYPE_CHECKING:

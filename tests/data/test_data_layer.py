@@ -132,7 +132,7 @@ def test_bad_rows_name_their_source(row, needle) -> None:
 
 
 @pytest.mark.parametrize(
-    ("text", "needle"), [("{not json", "invalid JSON"), ('{"a": 1}', "expected a JSON list")]
+    ("text", "needle"), [("{not json", "not valid JSON"), ('{"a": 1}', "expected a JSON list")]
 )
 def test_read_labels_errors_name_the_file(tmp_path: Path, text, needle) -> None:
     f = tmp_path / "train.json"
