@@ -17,7 +17,8 @@ import cv2
 import numpy as np
 
 from satpose.data import Label, write_camera, write_split
-from satpose.data.validate import _load_rows, _pose_problems, validate_dataset
+from satpose.data.label_checks import pose_findings
+from satpose.data.validate import _load_rows, validate_dataset
 from satpose.geometry import Camera, backproject, random_quaternions
 
 
@@ -44,7 +45,7 @@ def main() -> None:
         print(f"wrote {args.n} labels and images in {time.perf_counter() - t0:.1f} s")
         # label checks alone (parse, pose checks incl. projection), best of 3
         best = min(
-            _time(lambda: _pose_problems(_load_rows(paths.label_file, "speed")[0], "", camera))
+            _time(lambda: pose_findings(_load_rows(paths.label_file, "speed")[0], camera))
             for _ in range(3)
         )
         print(f"label checks only       : {best:6.2f} s  ({args.n} labels)")

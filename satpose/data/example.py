@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from satpose.data.boxes import mask_bbox
+from satpose.data.label_checks import keypoints_in_frame
 from satpose.data.labels import Label, Layout
 from satpose.data.layout import default_camera, split_paths, write_camera, write_split
 from satpose.geometry import (
@@ -96,8 +97,7 @@ def _example_label(
     bbox = mask_bbox(mask)
     if bbox is None:
         bbox = bbox_of_points(uv).tolist()
-    inside = (uv[:, 0] >= -0.5) & (uv[:, 0] <= camera.width - 0.5)
-    inside &= (uv[:, 1] >= -0.5) & (uv[:, 1] <= camera.height - 0.5)
+    inside = keypoints_in_frame(q, r, camera)[0]
     extra = {
         "bbox": bbox,
         "keypoints": uv.tolist(),

@@ -11,7 +11,6 @@ decoding can be limited to a random sample.
 from __future__ import annotations
 
 import os
-import struct
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -19,16 +18,15 @@ from typing import Any, Literal
 
 import numpy as np
 
+from satpose.data.images import read_image_header
+from satpose.data.label_checks import extra_findings, pose_findings
 from satpose.data.labels import FILENAME_KEY, Q_KEY, Label, label_from_dict
 from satpose.data.layout import Dataset, split_paths, unsafe_filename
 from satpose.errors import SatposeError
 from satpose.fileio import read_json
-from satpose.geometry import Camera, project_points
-from satpose.tango import KEYPOINTS
+from satpose.geometry import Camera
 
 Decode = Literal["all", "sample", "none"]
-QUAT_NORM_TOL = 1e-3
-_TOL_PX = 0.5  # boxes may reach half a pixel past the outermost pixel centres
 
 #: Every kind of problem validate reports.
 KINDS = (
@@ -110,15 +108,7 @@ class Report:
         return {
             "root": self.root,
             "layout": self.layout,
-            "camera": {
-                "width": self.camera.width,
-                "height": self.camera.height,
-                "fx": self.camera.fx,
-                "fy": self.camera.fy,
-                "cx": self.camera.cx,
-                "cy": self.camera.cy,
-                "dist": list(self.camera.dist),
-            },
+            "camera": self.camera.to_dict(),
             "splits": dict(self.splits),
             "n_labels": self.n_labels,
             "n_decoded": self.n_decoded,
@@ -131,73 +121,7 @@ class Report:
         }
 
 
-# --- image headers -----------------------------------------------------------------
-# Hand-written because OpenCV has no header-only reader (and Pillow is not a
-# dependency): reading a few bytes of each PNG / JPEG gives its size, channels,
-# bit depth and whether the file ends with its end marker, for every image in
-# milliseconds, without decoding it.
-
-_PNG_SIG = b"\x89PNG\r\n\x1a\n"
-_PNG_END = b"\x00\x00\x00\x00IEND\xaeB`\x82"
-_PNG_CHANNELS = {0: 1, 2: 3, 3: 3, 4: 2, 6: 4}  # colour type -> channels (palette: colour)
-_JPEG_SOF = {0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF}
-
-
-@dataclass(frozen=True)
-class ImageHeader:
-    format: str
-    width: int
-    height: int
-    channels: int
-    bit_depth: int
-    complete: bool  # the file ends with the format's end marker
-
-
-def read_image_header(path: str | Path) -> ImageHeader | None:
-    """Size, channels and bit depth of a PNG or JPEG from its header, and whether
-    its end marker is present. None for other formats; ValueError for a PNG / JPEG
-    whose header is damaged."""
-    with open(path, "rb") as f:
-        head = f.read(32)
-        f.seek(0, 2)
-        size = f.tell()
-        f.seek(max(0, size - 64))
-        tail = f.read()
-        if head.startswith(_PNG_SIG):
-            if len(head) < 26 or head[12:16] != b"IHDR":
-                raise ValueError("PNG header is damaged")
-            w, h, depth, ctype = struct.unpack(">IIBB", head[16:26])
-            if ctype not in _PNG_CHANNELS:
-                raise ValueError(f"PNG colour type {ctype} is invalid")
-            return ImageHeader("png", w, h, _PNG_CHANNELS[ctype], depth, tail.endswith(_PNG_END))
-        if head.startswith(b"\xff\xd8"):
-            f.seek(2)
-            while True:
-                b = f.read(1)
-                while b == b"\xff":  # fill bytes before a marker
-                    b = f.read(1)
-                if not b:
-                    raise ValueError("JPEG ends before its frame header")
-                marker = b[0]
-                if marker == 0xD8 or 0xD0 <= marker <= 0xD7 or marker == 0x01:
-                    continue  # markers without a length
-                seg = f.read(2)
-                if len(seg) < 2:
-                    raise ValueError("JPEG ends before its frame header")
-                (length,) = struct.unpack(">H", seg)
-                if marker in _JPEG_SOF:
-                    sof = f.read(6)
-                    if len(sof) < 6:
-                        raise ValueError("JPEG frame header is cut off")
-                    depth, h, w, nc = struct.unpack(">BHHB", sof)
-                    return ImageHeader("jpeg", w, h, nc, depth, b"\xff\xd9" in tail)
-                if length < 2:
-                    raise ValueError("JPEG segment length is invalid")
-                f.seek(length - 2, 1)
-    suffix = os.path.splitext(path)[1].lower()
-    if suffix in (".jpg", ".jpeg", ".png"):
-        raise ValueError(f"not a {'PNG' if suffix == '.png' else 'JPEG'} file (bad signature)")
-    return None
+# --- image files -------------------------------------------------------------------
 
 
 def _image_problems(
@@ -257,153 +181,7 @@ def _imread(path: str | Path):
     return cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
 
 
-# --- label checks ------------------------------------------------------------------
-
-
-def _pose_problems(labels: list[Label], shown: str, camera: Camera) -> list[Problem]:
-    """Vectorised checks of the poses of one split."""
-    out: list[Problem] = []
-    posed = [i for i, lb in enumerate(labels) if lb.q is not None or lb.r is not None]
-    for i in posed:
-        lb = labels[i]
-        if (lb.q is None) != (lb.r is None):
-            missing = "r_Vo2To_vbs_true" if lb.r is None else "the quaternion"
-            out.append(Problem(shown, f"pose has no {missing}", "incomplete_pose", lb.filename))
-    idx = np.array([i for i in posed if labels[i].q is not None and labels[i].r is not None], int)
-    if idx.size == 0:
-        return out
-    q = np.stack([labels[i].q for i in idx])
-    r = np.stack([labels[i].r for i in idx])
-    with np.errstate(invalid="ignore", over="ignore"):
-        norm = np.linalg.norm(q, axis=1)
-    q_nan = ~np.all(np.isfinite(q), axis=1)
-    q_zero = ~q_nan & (norm < 1e-12)
-    q_off = ~q_nan & ~q_zero & (np.abs(norm - 1.0) > QUAT_NORM_TOL)
-    r_bad = ~np.all(np.isfinite(r), axis=1)
-    behind = ~r_bad & (r[:, 2] <= 0)
-    good = ~(q_nan | q_zero | r_bad | behind)
-    outside = np.zeros_like(good)
-    if np.any(good):
-        outside[good] = ~keypoints_in_frame(q[good], r[good], camera).any(axis=1)
-    checks = (  # (which labels, problem code, message for label j), in report order
-        (q_nan, "quaternion_nan", lambda j: "quaternion is NaN or infinite"),
-        (q_zero, "quaternion_zero", lambda j: "quaternion is zero"),
-        (
-            q_off,
-            "quaternion_not_unit",
-            lambda j: f"quaternion norm {norm[j]:.6g} is not 1 (tolerance {QUAT_NORM_TOL:g})",
-        ),
-        (r_bad, "translation_nonfinite", lambda j: "translation is NaN or infinite"),
-        (behind, "behind_camera", lambda j: f"translation z = {r[j, 2]:.6g} m: behind the camera"),
-        (
-            outside,
-            "outside_frame",
-            lambda j: f"spacecraft fully outside the frame (r = {np.round(r[j], 3).tolist()} m)",
-        ),
-    )
-    for mask, code, message in checks:
-        for j in np.flatnonzero(mask):
-            out.append(Problem(shown, message(j), code, labels[idx[j]].filename))
-    return out
-
-
-def keypoints_in_frame(q: np.ndarray, r: np.ndarray, camera: Camera) -> np.ndarray:
-    """``(N, 11)`` bools: which Tango keypoints project inside the image (pixel
-    centres at integers, so the image spans -0.5 .. size - 0.5). Points behind the
-    camera, or folded back by the distortion model, count as outside."""
-    uv = project_points(KEYPOINTS, np.atleast_2d(q), np.atleast_2d(r), camera)
-    with np.errstate(invalid="ignore"):
-        return (
-            (uv[..., 0] >= -0.5)
-            & (uv[..., 0] <= camera.width - 0.5)
-            & (uv[..., 1] >= -0.5)
-            & (uv[..., 1] <= camera.height - 0.5)
-        )
-
-
-def _is_number(v: Any) -> bool:
-    return isinstance(v, int | float) and not isinstance(v, bool) and np.isfinite(v)
-
-
-def _extra_problems(lb: Label, shown: str, camera: Camera, root: Path) -> list[Problem]:
-    """Checks of satpose's extra fields (bbox, keypoints, keypoints_visible, mask)."""
-    out: list[Problem] = []
-    ex = lb.extra
-    if "bbox" in ex:
-        b = ex["bbox"]
-        if not (isinstance(b, list) and len(b) == 4 and all(_is_number(v) for v in b)):
-            out.append(
-                Problem(shown, f"bbox must be 4 finite numbers, got {b!r}", "bbox", lb.filename)
-            )
-        else:
-            x0, y0, x1, y1 = b
-            lo, hx, hy = -0.5 - _TOL_PX, camera.width - 0.5 + _TOL_PX, camera.height - 0.5 + _TOL_PX
-            if not (x0 < x1 and y0 < y1):
-                out.append(
-                    Problem(
-                        shown,
-                        f"bbox {b} needs x_min < x_max and y_min < y_max",
-                        "bbox",
-                        lb.filename,
-                    )
-                )
-            elif not (lo <= x0 and x1 <= hx and lo <= y0 and y1 <= hy):
-                out.append(
-                    Problem(
-                        shown,
-                        f"bbox {b} is not within the {camera.width}x{camera.height} image",
-                        "bbox",
-                        lb.filename,
-                    )
-                )
-    if "keypoints" in ex:
-        k = ex["keypoints"]
-        ok = (
-            isinstance(k, list)
-            and len(k) == len(KEYPOINTS)
-            and all(
-                isinstance(p, list) and len(p) == 2 and all(v is None or _is_number(v) for v in p)
-                for p in k
-            )
-        )
-        if not ok:
-            out.append(
-                Problem(
-                    shown,
-                    f"keypoints must be {len(KEYPOINTS)} x [u, v] numbers (null: not projectable)",
-                    "keypoints",
-                    lb.filename,
-                )
-            )
-    if "keypoints_visible" in ex:
-        v = ex["keypoints_visible"]
-        if not (
-            isinstance(v, list) and len(v) == len(KEYPOINTS) and all(isinstance(x, bool) for x in v)
-        ):
-            out.append(
-                Problem(
-                    shown,
-                    f"keypoints_visible must be {len(KEYPOINTS)} booleans",
-                    "keypoints",
-                    lb.filename,
-                )
-            )
-    if "mask" in ex:
-        m = ex["mask"]
-        if not isinstance(m, str) or not m:
-            out.append(
-                Problem(
-                    shown,
-                    f"mask must be a path relative to the dataset root, got {m!r}",
-                    "mask",
-                    lb.filename,
-                )
-            )
-        elif why := unsafe_filename(m):
-            out.append(Problem(shown, f"mask {m!r}: {why}", "mask", lb.filename))
-        elif not (root / m).is_file():
-            out.append(Problem(str(root / m), "mask file is missing", "mask", lb.filename))
-    return out
+# --- label files -------------------------------------------------------------------
 
 
 def _load_rows(label_file: Path, layout: str) -> tuple[list[Label], list[Problem], int]:
@@ -489,8 +267,10 @@ def validate_dataset(
                 )
                 continue
             jobs.append(os.path.join(image_dir, lb.filename))  # str: 15k Paths cost 0.3 s
-            report.problems += _extra_problems(lb, shown, ds.camera, root)
-        report.problems += _pose_problems(labels, shown, ds.camera)
+            for kind, why, file in extra_findings(lb.extra, ds.camera, root):
+                report.problems.append(Problem(file or shown, why, kind, lb.filename))
+        for i, kind, why in pose_findings(labels, ds.camera):
+            report.problems.append(Problem(shown, why, kind, labels[i].filename))
 
     to_decode = np.zeros(len(jobs), bool)
     if decode == "all":
@@ -518,10 +298,7 @@ def validate_dataset(
 
 __all__ = [
     "KINDS",
-    "ImageHeader",
     "Problem",
     "Report",
-    "keypoints_in_frame",
-    "read_image_header",
     "validate_dataset",
 ]

@@ -14,7 +14,8 @@ from typer.testing import CliRunner
 
 from satpose.cli import app
 from satpose.data.example import write_example_dataset
-from satpose.data.validate import KINDS, read_image_header, validate_dataset
+from satpose.data.images import read_image_header
+from satpose.data.validate import KINDS, validate_dataset
 
 SIZE = (160, 100)
 
