@@ -46,19 +46,6 @@ def choose_split(ds, split: str | None, domain: str | None) -> str:
     raise SatposeError(f"{ds.root}: no labelled test or validation split; name one with --split")
 
 
-def train_matcher(run: Path):
-    """The histogram matcher onto the run's training images (``--hist-match``)."""
-    from satpose.data.preprocess import HistogramMatcher
-
-    path = Path(run) / "train_histogram.json"
-    try:
-        return HistogramMatcher.from_dict(json.loads(path.read_text()))
-    except OSError:
-        raise SatposeError(f"{path}: missing (the run predates histogram records)") from None
-    except (ValueError, KeyError, TypeError) as e:
-        raise SatposeError(f"{path}: not a histogram record ({e})") from None
-
-
 def evaluate_run(
     run: Path,
     data: Path,
@@ -76,6 +63,7 @@ def evaluate_run(
     ``metrics.json`` under ``out`` (default ``RUN/eval/<split>/``)."""
     from satpose.data.layout import Dataset
     from satpose.evaluation.evaluator import evaluate_labels
+    from satpose.inference.predict import train_matcher
     from satpose.inference.torch_backend import load_run
     from satpose.metrics import write_per_image_csv
 
@@ -86,7 +74,7 @@ def evaluate_run(
     labels = [lb for lb in sp.labels if lb.has_pose]
     if not labels:
         raise SatposeError(f"{sp.label_file}: no poses to score against")
-    matcher = train_matcher(run) if hist_match else None
+    matcher = train_matcher(run) if hist_match else None  # before loading the networks
     pipe, _, _ = load_run(run, device)
     summary, rows = evaluate_labels(
         pipe,

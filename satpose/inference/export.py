@@ -1,5 +1,5 @@
 """``satpose export RUN --onnx OUT``: the run's detector and pose network as two ONNX
-files plus the metadata that :mod:`satpose.inference.onnx_predict` needs to run them
+files plus the metadata that :mod:`satpose.inference.onnx_backend` needs to run them
 without torch (see that module for the folder layout).
 
 Exporter: torch's ``torch.export``-based ONNX exporter (``dynamo=True``, the default
@@ -24,12 +24,14 @@ import numpy as np
 
 from satpose.errors import SatposeError
 from satpose.fileio import atomic_path, atomic_write_text
-from satpose.inference.onnx_predict import (
+from satpose.inference.onnx_backend import (
     EXPORT_FILE,
     EXPORT_FORMAT,
     EXPORT_VERSION,
+    POSE_OUTPUTS,
     POSE_PARAM,
 )
+from satpose.inference.pipeline import PipelineSettings
 
 Exporter = Literal["dynamo", "torchscript"]
 
@@ -58,7 +60,11 @@ def _export_one(module, example, path: Path, outputs: list[str], opset: int, exp
     else:
         axes = {"image": {0: "batch"}, **{o: {0: "batch"} for o in outputs}}
         kwargs |= {"dynamo": False, "dynamic_axes": axes}
+    # The TorchScript tracer records what runs: without autograd, PyTorch's transformer
+    # layers take a fused fast path that has no ONNX form, so it traces with autograd on.
+    grad = torch.enable_grad() if exporter == "torchscript" else torch.no_grad()
     with (
+        grad,
         atomic_path(path) as tmp,
         warnings.catch_warnings(),
         contextlib.redirect_stdout(io.StringIO()),
@@ -68,7 +74,8 @@ def _export_one(module, example, path: Path, outputs: list[str], opset: int, exp
 
 
 def _pose_outputs(pose_net):
-    """The pose network with a tuple ``(t, q)`` output instead of a dict (ONNX outputs)."""
+    """The pose network with a tuple output (:data:`POSE_OUTPUTS` in order) instead of a
+    dict (ONNX outputs)."""
     import torch
 
     class PoseOutputs(torch.nn.Module):
@@ -78,26 +85,25 @@ def _pose_outputs(pose_net):
 
         def forward(self, x):
             out = self.net(x)
-            return out["t"], out["q"]
+            return tuple(out[k] for k in POSE_OUTPUTS)
 
     return PoseOutputs(pose_net).eval()
 
 
-def _max_diff(det, pose, folder: Path, cfg, n: int = 2, seed: int = 0) -> float:
+def _max_diff(det, pose, info, n: int = 2, seed: int = 0) -> float:
     """Largest |ONNX Runtime - PyTorch| over both networks' outputs on random inputs."""
     import torch
 
-    from satpose.inference.onnx_predict import ExportInfo, OnnxPredictor
+    from satpose.inference.onnx_backend import session
 
-    info = ExportInfo.read(folder)
-    ort_pred = OnnxPredictor(info, threads=1)
+    s = info.settings
     g = torch.Generator().manual_seed(seed)
-    xd = torch.rand(n, 1, *cfg.model.detector.input_size, generator=g)
-    xp = torch.rand(n, 1, *cfg.model.pose.input_size, generator=g)
+    xd = torch.rand(n, 1, *s.detector_input, generator=g)
+    xp = torch.rand(n, 1, *s.pose_input, generator=g)
     with torch.no_grad():
         ref = [det(xd).numpy(), *(v.numpy() for v in pose(xp))]
-    got = ort_pred.detector.run(None, {"image": xd.numpy()})
-    got += ort_pred.pose.run(["t", "q"], {"image": xp.numpy()})
+    got = session(info.detector_file, 1).run(None, {"image": xd.numpy()})
+    got += session(info.pose_file, 1).run(list(POSE_OUTPUTS), {"image": xp.numpy()})
     return float(max(np.abs(a - b).max() for a, b in zip(got, ref, strict=True)))
 
 
@@ -114,7 +120,8 @@ def export_run(
     import torch
 
     from satpose.config import load_config
-    from satpose.inference.predict import camera_to_dict, load_networks, run_camera
+    from satpose.inference.onnx_backend import ExportInfo
+    from satpose.inference.torch_backend import load_networks, run_camera
 
     run, out = Path(run), Path(out)
     if not run.is_dir():
@@ -126,12 +133,11 @@ def export_run(
     det, pose = load_networks(run, cfg, "cpu")
     pose_t = _pose_outputs(pose)
     out.mkdir(parents=True, exist_ok=True)
-    det_size = tuple(int(v) for v in cfg.model.detector.input_size)
-    pose_size = tuple(int(v) for v in cfg.model.pose.input_size)
+    settings = PipelineSettings.from_config(cfg)
+    det_size, pose_size = settings.detector_input, settings.pose_input
     files = [out / "detector.onnx", out / "pose.onnx"]
-    with torch.no_grad():
-        _export_one(det, torch.rand(2, 1, *det_size), files[0], ["box"], opset, exporter)
-        _export_one(pose_t, torch.rand(2, 1, *pose_size), files[1], ["t", "q"], opset, exporter)
+    _export_one(det, torch.rand(2, 1, *det_size), files[0], ["box"], opset, exporter)
+    _export_one(pose_t, torch.rand(2, 1, *pose_size), files[1], list(POSE_OUTPUTS), opset, exporter)
     hist = run / "train_histogram.json"
     if hist.is_file():
         shutil.copyfile(hist, out / ".train_histogram.json.tmp")
@@ -146,11 +152,12 @@ def export_run(
         "torch": torch.__version__,
         "detector": {
             "file": files[0].name,
-            "input": "image (B, 1, h, w) float32 in [0, 1]: the whole image, area-resized",
+            "input": "image (B, 1, h, w) float32 in [0, 1]: the whole image, area-resized, "
+            "then (refinement passes) the window about the previous box",
             "input_size": list(det_size),
             "output": "box (B, 4): x_min, y_min, x_max, y_max normalised, x_n = (u + 0.5) / W",
-            "refine_passes": int(cfg.model.detector.refine_passes),
-            "refine_scale": float(cfg.model.detector.refine_scale),
+            "refine_passes": settings.refine_passes,
+            "refine_scale": settings.refine_scale,
         },
         "pose": {
             "file": files[1].name,
@@ -158,13 +165,13 @@ def export_run(
             "input_size": list(pose_size),
             "outputs": {"t": "(B, 3) du, dv, log_s", "q": "(B, 4) allocentric, scalar first"},
         },
-        "crop_scale": float(cfg.data.crop_scale),
+        "crop_scale": settings.crop_scale,
         "pose_param": POSE_PARAM,
-        "camera": camera_to_dict(camera),
+        "camera": camera.to_dict(),
         "train_histogram": hist.name if hist.is_file() else None,
     }
 
     atomic_write_text(out / EXPORT_FILE, json.dumps(meta, indent=2) + "\n")
     files.append(out / EXPORT_FILE)
-    diff = _max_diff(det, pose_t, out, cfg) if check else None
+    diff = _max_diff(det, pose_t, ExportInfo.read(out)) if check else None
     return ExportResult(files, diff, exporter)

@@ -21,6 +21,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from satpose.geometry.crop import detector_input  # noqa: F401 - the one resize, re-exported
 from satpose.model.config import DetectorConfig
 from satpose.model.registry import register_model
 
@@ -31,26 +32,6 @@ def boxes_to_normalized(box_px, width: int, height: int):
     if isinstance(box_px, torch.Tensor):
         return (box_px + 0.5) / torch.as_tensor(scale, dtype=box_px.dtype, device=box_px.device)
     return (np.asarray(box_px, dtype=np.float64) + 0.5) / scale
-
-
-def boxes_from_normalized(box_n, width: int, height: int):
-    """Normalised boxes ``(..., 4)`` back to pixels of an image ``width x height``."""
-    scale = np.array([width, height, width, height], dtype=np.float64)
-    if isinstance(box_n, torch.Tensor):
-        return box_n * torch.as_tensor(scale, dtype=box_n.dtype, device=box_n.device) - 0.5
-    return np.asarray(box_n, dtype=np.float64) * scale - 0.5
-
-
-def detector_input(img: np.ndarray, input_size: tuple[int, int]) -> np.ndarray:
-    """Full float image ``(H, W)`` resized (area) to the detector's ``(h, w)``.
-
-    Normalised boxes are relative to the image edges, so they carry over to the
-    full image whatever the resize ratio.
-    """
-    import cv2
-
-    h, w = input_size
-    return cv2.resize(np.asarray(img, dtype=np.float32), (w, h), interpolation=cv2.INTER_AREA)
 
 
 class ConvBNAct(nn.Sequential):
@@ -94,8 +75,7 @@ class BoxDetector(nn.Module):
             self.lat_coarse(f_coarse), size=f_fine.shape[-2:], mode="nearest"
         )
         y = self.tower(y)
-        b, _, h, w = y.shape
-        self._grid = (h, w)
+        h, w = y.shape[-2:]
         logits = self.score(y).flatten(1).float()
         d = F.softplus(self.ltrb(y).float()).flatten(2).transpose(1, 2)  # (B, hw, 4)
         gy, gx = torch.meshgrid(
@@ -107,15 +87,11 @@ class BoxDetector(nn.Module):
         boxes = torch.stack([cx - d[..., 0], cy - d[..., 1], cx + d[..., 2], cy + d[..., 3]], -1)
         return logits, boxes
 
-    def forward(self, x: torch.Tensor, return_logits: bool = False):
-        """The box ``(B, 4)``; with ``return_logits`` also the per-cell score logits
-        ``(B, h, w)`` (for :func:`satpose.training.losses.detector_centre_loss`)."""
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """The box ``(B, 4)``: the score-weighted mean of the per-cell boxes."""
         logits, boxes = self.dense(x)
         w = torch.softmax(logits, dim=1)
-        box = (w[..., None] * boxes).sum(1).clamp(0.0, 1.0)
-        if return_logits:
-            return box, logits.reshape(x.shape[0], *self._grid)
-        return box
+        return (w[..., None] * boxes).sum(1).clamp(0.0, 1.0)
 
 
 @register_model("detector")

@@ -8,12 +8,22 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from satpose.data.preprocess import crop_box
-from satpose.inference.predict import detect_boxes, refine_window, window_box_to_full
+from satpose.data.preprocess import to_float
+from satpose.geometry import crop_box
+from satpose.inference.pipeline import (
+    PipelineSettings,
+    detect_boxes,
+    refine_window,
+    window_box_to_full,
+)
 from satpose.model.detector import boxes_to_normalized
 from satpose.training.torch_data import detector_window
 
 DET_HW = (80, 128)  # the quick preset's detector input (h, w)
+
+
+def _settings(passes: int) -> PipelineSettings:
+    return PipelineSettings(DET_HW, (96, 96), 1.25, refine_passes=passes, refine_scale=2.0)
 
 
 def _edges(profile: np.ndarray) -> tuple[float, float]:
@@ -69,7 +79,7 @@ def test_refinement_maps_the_true_box_back(px):
     img, true = _scene(320, 200, px)
     off = np.array([4.0, -3.0, 4.0, -3.0]) / np.array([320, 200, 320, 200])  # ~4 px off
     det = EdgeDetector(offset=off)
-    final, coarse = detect_boxes(det, [img, img], DET_HW, passes=1, scale=2.0)
+    final, coarse = detect_boxes(det, [to_float(img)] * 2, _settings(1))
     assert det.calls == [(2, 1, 80, 128), (2, 1, 80, 128)]
     assert np.abs(coarse[0] - true).max() > 2.5  # the coarse pass really is off
     np.testing.assert_allclose(final[0], true, atol=0.05)
@@ -78,7 +88,7 @@ def test_refinement_maps_the_true_box_back(px):
 
 def test_zero_passes_is_the_coarse_box():
     img, true = _scene(320, 200, (150, 90, 173, 105))
-    final, coarse = detect_boxes(EdgeDetector(), [img], DET_HW, passes=0, scale=2.0)
+    final, coarse = detect_boxes(EdgeDetector(), [to_float(img)], _settings(0))
     np.testing.assert_array_equal(final, coarse)
     np.testing.assert_allclose(final[0], true, atol=1.0)  # 2.5x downscaled: rough
 
@@ -86,7 +96,7 @@ def test_zero_passes_is_the_coarse_box():
 def test_two_passes_stay_on_the_box():
     img, true = _scene(320, 200, (61, 40, 80, 63))
     det = EdgeDetector(offset=np.array([0.02, 0.02, 0.02, 0.02]))
-    final, _ = detect_boxes(det, [img], DET_HW, passes=2, scale=2.0)
+    final, _ = detect_boxes(det, [to_float(img)], _settings(2))
     assert len(det.calls) == 3
     np.testing.assert_allclose(final[0], true, atol=0.05)
 
@@ -97,7 +107,7 @@ def test_refined_box_is_clipped_to_the_image():
     def wild(x: np.ndarray) -> np.ndarray:  # a detector that answers past the edges
         return np.tile([-3.0, -3.0, 4.0, 4.0], (x.shape[0], 1))
 
-    final, _ = detect_boxes(wild, [img], DET_HW, passes=1, scale=2.0)
+    final, _ = detect_boxes(wild, [to_float(img)], _settings(1))
     np.testing.assert_array_equal(final[0], [-0.5, -0.5, 319.5, 199.5])
 
 

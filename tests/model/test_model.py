@@ -20,7 +20,7 @@ from satpose.model import (
     list_models,
     register_model,
 )
-from satpose.model.detector import boxes_from_normalized, boxes_to_normalized, detector_input
+from satpose.model.detector import boxes_to_normalized, detector_input
 from satpose.model.dual_transformer import quaternion_activation, sinusoidal_encoding_2d
 from satpose.training.losses import (
     detector_loss,
@@ -142,7 +142,7 @@ def test_detector_returns_valid_boxes_and_learns() -> None:
 def test_box_normalisation_round_trip_and_detector_input() -> None:
     box = np.array([[10.0, 20.0, 300.0, 200.0]])
     n = boxes_to_normalized(box, 1920, 1200)
-    np.testing.assert_allclose(boxes_from_normalized(n, 1920, 1200), box)
+    np.testing.assert_allclose(n * [1920, 1200, 1920, 1200] - 0.5, box)
     np.testing.assert_allclose(
         boxes_to_normalized(np.array([-0.5, -0.5, 1919.5, 1199.5]), 1920, 1200), [0, 0, 1, 1]
     )
