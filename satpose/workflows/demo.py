@@ -124,14 +124,9 @@ def _write_contact_sheet(data: Path, path: Path) -> None:
     atomic_write_bytes(path, png.tobytes())
 
 
-def run_demo(
-    out: str | Path, *, tiny: bool = False, echo: Callable[[str], None] = print
-) -> DemoResult:
-    """Run (or resume) the demo in ``out``; returns Table II metrics and the report path."""
-    from satpose.report.report import build_report, table2_text
-
-    size = TINY if tiny else FULL
-    out = Path(out)
+def _open_state(out: Path, size: DemoSize) -> tuple[Path, dict]:
+    """The demo folder's state file and its contents (empty for a new folder);
+    SatposeError when ``out`` is a file or holds a demo of another size."""
     if out.exists() and not out.is_dir():
         raise SatposeError(f"{out}: exists and is not a folder")
     out.mkdir(parents=True, exist_ok=True)
@@ -143,6 +138,37 @@ def run_demo(
             "use another folder"
         )
     state.setdefault("size", asdict(size))
+    return state_path, state
+
+
+def _train(
+    data: Path, run: Path, size: DemoSize, minutes: float, echo: Callable, progress: bool
+) -> None:
+    """Train (or resume) the quick preset for at most ``minutes`` into ``run``."""
+    from satpose.config import apply_overrides, load_preset
+    from satpose.training.api import train
+    from satpose.training.runtime import configure_process
+
+    if _run_finished(run):
+        echo(f"[2/4] training already finished in {run}")
+        return
+    cfg = apply_overrides(load_preset("quick"), size.overrides)
+    echo(f"[2/4] training the quick preset for at most {minutes:.1f} min into {run}")
+    configure_process(cfg)
+    res = train(data, run, cfg, minutes=minutes, resume=True, progress=progress)
+    echo(f"      best validation SPEED score {res.best_score:.4f} "
+         f"(epoch {res.best_epoch}, {res.steps} steps)")  # fmt: skip
+
+
+def run_demo(
+    out: str | Path, *, tiny: bool = False, echo: Callable[[str], None] = print
+) -> DemoResult:
+    """Run (or resume) the demo in ``out``; returns Table II metrics and the report path."""
+    from satpose.report.report import build_report, table2_text
+
+    size = TINY if tiny else FULL
+    out = Path(out)
+    state_path, state = _open_state(out, size)
     done: dict = state.setdefault("done", {})
     data, run = out / "data", out / "run"
     t0 = time.monotonic()
@@ -165,21 +191,9 @@ def run_demo(
         _write_contact_sheet(data, sheet)
 
     if "train" not in done:
-        from satpose.config import apply_overrides, load_preset
-        from satpose.training.api import train
-        from satpose.training.runtime import configure_process
-
-        cfg = apply_overrides(load_preset("quick"), size.overrides)
         left = TOTAL_MINUTES - RESERVE_MINUTES - (time.monotonic() - t0) / 60.0
         minutes = max(1.0, min(size.max_train_minutes, left))
-        if _run_finished(run):
-            echo(f"[2/4] training already finished in {run}")
-        else:
-            echo(f"[2/4] training the quick preset for at most {minutes:.1f} min into {run}")
-            configure_process(cfg)
-            res = train(data, run, cfg, minutes=minutes, resume=True, progress=not tiny)
-            echo(f"      best validation SPEED score {res.best_score:.4f} "
-                 f"(epoch {res.best_epoch}, {res.steps} steps)")  # fmt: skip
+        _train(data, run, size, minutes, echo, progress=not tiny)
         mark("train")
     else:
         echo(f"[2/4] already trained in {run}")
