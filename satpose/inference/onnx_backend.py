@@ -16,7 +16,6 @@ the PyTorch backend.
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from satpose.errors import SatposeError
+from satpose.fileio import read_json
 from satpose.geometry import Camera
 from satpose.inference.pipeline import Backend, Pipeline, PipelineSettings
 
@@ -56,12 +56,7 @@ class ExportInfo:
     def read(cls, folder: str | Path) -> ExportInfo:
         folder = Path(folder)
         path = folder / EXPORT_FILE
-        try:
-            d = json.loads(path.read_text())
-        except OSError as e:
-            raise SatposeError(f"{path}: cannot read ({e.strerror or e})") from None
-        except ValueError as e:
-            raise SatposeError(f"{path}: not valid JSON ({e})") from None
+        d = read_json(path)
         if d.get("format") != EXPORT_FORMAT:
             raise SatposeError(f"{path}: not a satpose ONNX export (format {d.get('format')!r})")
         if int(d.get("version", 0)) > EXPORT_VERSION:

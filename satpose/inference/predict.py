@@ -14,6 +14,7 @@ import numpy as np
 
 from satpose.data.images import list_images, read_gray
 from satpose.errors import SatposeError
+from satpose.fileio import read_json
 from satpose.geometry import Camera
 from satpose.inference.pipeline import Pipeline
 
@@ -62,7 +63,7 @@ def train_matcher(folder: Path):
     if path is None or not path.is_file():
         raise SatposeError(missing)
     try:
-        return HistogramMatcher.from_dict(json.loads(path.read_text()))
+        return HistogramMatcher.from_dict(read_json(path))
     except (ValueError, KeyError, TypeError) as e:
         raise SatposeError(f"{path}: not a histogram record ({e})") from None
 
