@@ -30,7 +30,6 @@ def untrained_run(folder: Path, preset: str) -> Path:
 
     from satpose.config import load_preset
     from satpose.geometry import Camera
-    from satpose.inference.predict import camera_to_dict
     from satpose.model.registry import create_detector, create_pose_net
     from satpose.model.weights import save_weights
 
@@ -41,7 +40,7 @@ def untrained_run(folder: Path, preset: str) -> Path:
     det, pose = create_detector(cfg.model.detector), create_pose_net(cfg.model.pose)
     save_weights(folder / "detector.safetensors", det.state_dict(), kind="detector")
     save_weights(folder / "pose.safetensors", pose.state_dict(), kind="pose")
-    (folder / "dataset.json").write_text(json.dumps({"camera": camera_to_dict(Camera.speed())}))
+    (folder / "dataset.json").write_text(json.dumps({"camera": Camera.speed().to_dict()}))
     return folder
 
 
@@ -83,10 +82,10 @@ def main() -> None:
     args = ap.parse_args()
 
     import torch
+    from satpose.inference.onnx_predict import OnnxPredictor
 
     from satpose.data.images import list_images, read_gray
     from satpose.inference.export import export_run
-    from satpose.inference.onnx_predict import OnnxPredictor
     from satpose.inference.predict import Predictor
 
     torch.set_num_threads(args.threads)

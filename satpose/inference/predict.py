@@ -21,8 +21,6 @@ from satpose.inference.pipeline import Pipeline
 __all__ = [
     "Prediction",
     "Predictor",
-    "camera_to_dict",
-    "infer_batch",
     "list_images",
     "predict_files",
     "train_matcher",
@@ -40,11 +38,6 @@ class Prediction:
     box: np.ndarray
     timings: dict[str, float] = field(default_factory=dict)
     filename: str = ""
-
-
-def camera_to_dict(camera: Camera) -> dict:
-    """The camera's fields as recorded in ``dataset.json`` and exports."""
-    return camera.to_dict()
 
 
 def train_matcher(folder: Path):
@@ -176,18 +169,6 @@ def predict_files(
     return len(results), write_predictions(out, results, pred.camera)
 
 
-def infer_batch(
-    detector, pose_net, images, camera: Camera, cfg, device, *, matcher=None, amp: bool = False
-) -> dict[str, np.ndarray]:
-    """One batch of images through two torch networks with the settings of ``cfg``
-    (kept for callers of the former API; :func:`satpose.evaluation.evaluate_labels`
-    scores a split)."""
-    from satpose.inference.torch_backend import torch_pipeline
-
-    pipe = torch_pipeline(detector, pose_net, cfg, device, amp=amp)
-    return pipe.infer(images, camera, matcher=matcher)
-
-
 def write_predictions(out: Path, predictions: Sequence[Prediction], camera: Camera) -> list[Path]:
     """``OUT.csv`` in the Kelvins 2019 layout (``filename, q1..q4, r1..r3``, no header)
     and ``OUT.json`` with boxes and timings. ``out`` may be given with or without a
@@ -201,7 +182,7 @@ def write_predictions(out: Path, predictions: Sequence[Prediction], camera: Came
     rows = [SubmissionRow(p.filename, p.q, p.r) for p in predictions]
     write_submission(csv_path, rows, challenge="speed")
     doc = {
-        "camera": camera_to_dict(camera),
+        "camera": camera.to_dict(),
         "predictions": [
             {
                 "filename": p.filename,

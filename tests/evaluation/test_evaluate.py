@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 
+import cv2
 import numpy as np
 import pytest
 
@@ -109,3 +110,38 @@ def test_evaluate_cli_and_errors(trained, tmp_path, capsys):
             evaluate_run(run, data, progress=False)
     finally:
         (run / "pose.bak").rename(run / "pose.safetensors")
+
+
+def test_one_evaluator_for_training_networks_and_pipelines(trained):
+    """Training's validation passes the networks being trained, ``satpose evaluate`` a
+    run's pipeline: the same evaluator, the same numbers; the networks' modes are put
+    back afterwards."""
+    from satpose.config import load_config
+    from satpose.data.layout import Dataset
+    from satpose.evaluation import evaluate_labels
+    from satpose.evaluation.evaluate import evaluate_run
+    from satpose.inference.torch_backend import load_networks, torch_pipeline
+    from satpose.metrics import bbox_iou
+
+    data, run = trained
+    cfg = load_config(run / "config.yaml")
+    det, pose = load_networks(run, cfg, "cpu")
+    det.train()
+    ds = Dataset.open(data)
+    sp = ds.split("synthetic/validation")
+    labels = [lb for lb in sp.labels if lb.has_pose]
+    summ, rows = evaluate_labels((det, pose), labels, sp, ds.camera, cfg, "cpu")
+    assert det.training and not pose.training
+    ref = evaluate_run(run, data, split="validation", progress=False, write=False)
+    for key in ("speed_score", "speedplus_score", "median_t_rel"):
+        assert summ[key] == pytest.approx(ref.summary[key], rel=1e-6), key
+    assert summ["table2"] == pytest.approx(ref.summary["table2"], rel=1e-6)
+    assert [r["filename"] for r in rows] == [lb.filename for lb in labels]
+    # the coarse pass's IoU, from the coarse boxes of the same pipeline
+    det.eval()
+    res = torch_pipeline(det, pose, cfg).infer(
+        [cv2.imread(str(sp.image_path(lb)), cv2.IMREAD_GRAYSCALE) for lb in labels], ds.camera
+    )
+    gt = np.stack([lb.extra["bbox"] for lb in labels])
+    assert summ["mean_iou_coarse"] == pytest.approx(float(np.mean(bbox_iou(res["box_coarse"], gt))))
+    assert summ["mean_ms_per_image"] > 0

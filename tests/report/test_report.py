@@ -18,7 +18,6 @@ import pytest
 from satpose.data import Label, write_split
 from satpose.geometry import Camera, random_quaternions
 from satpose.geometry.quaternion import angle_between
-from satpose.inference.predict import camera_to_dict
 from satpose.metrics import PER_IMAGE_COLUMNS, PerImage, per_image_table
 from satpose.report import figures as F
 from satpose.report.inputs import find_study
@@ -98,7 +97,7 @@ def make_run(root: Path, n: int = 40, seed: int = 0, study: bool = True) -> Path
     for i in range(n):
         cv2.imwrite(str(p.image_dir / f"img{i:03d}.png"), np.full((120, 192), 40, np.uint8))
     (run / "dataset.json").write_text(
-        json.dumps({"path": str(data), "layout": "speed", "camera": camera_to_dict(CAM)})
+        json.dumps({"path": str(data), "layout": "speed", "camera": CAM.to_dict()})
     )
     if study:
         sd = root / "study"

@@ -1,0 +1,151 @@
+"""The one inference pipeline on stand-in backends (numpy functions): settings from a
+config and from an export agree, the stages see what they should, decoding is a
+replaceable step over named outputs, and a float-level change of the detector's
+boxes stays float-level in the poses."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from satpose.errors import SatposeError
+from satpose.geometry import Camera
+from satpose.inference.pipeline import Backend, Pipeline, PipelineSettings, decode_crop_pose
+
+CAM = Camera.speed().scaled(960, 600)
+SETTINGS = PipelineSettings((80, 128), (48, 48), 1.25, refine_passes=1, refine_scale=2.0)
+
+
+def centroid_detector(x: np.ndarray) -> np.ndarray:
+    """The normalised box of mean +- 2 std of the input's intensity-weighted pixels: a
+    smooth function of the input, as a network is."""
+    _, _, h, w = x.shape
+    v, u = np.mgrid[0:h, 0:w]
+    out = []
+    for img in x[:, 0].astype(np.float64):
+        m = img.sum()
+        cu, cv = (img * u).sum() / m, (img * v).sum() / m
+        su = np.sqrt((img * (u - cu) ** 2).sum() / m)
+        sv = np.sqrt((img * (v - cv) ** 2).sum() / m)
+        box = [cu - 2 * su, cv - 2 * sv, cu + 2 * su, cv + 2 * sv]
+        out.append((np.asarray(box) + 0.5) / [w, h, w, h])
+    return np.asarray(out)
+
+
+def moment_pose(x: np.ndarray) -> dict[str, np.ndarray]:
+    """Crop-relative outputs from the crop's moments (smooth in the crop), plus an extra
+    named output that a decoder may use."""
+    _, _, h, w = x.shape
+    v, u = np.mgrid[0:h, 0:w]
+    m = x[:, 0].sum(axis=(1, 2))
+    du = (x[:, 0] * u).sum(axis=(1, 2)) / m / w - 0.5
+    dv = (x[:, 0] * v).sum(axis=(1, 2)) / m / h - 0.5
+    t = np.stack([du, dv, np.log(m / (h * w)) + 2.0], 1)
+    q = np.stack([np.ones_like(du), du, dv, 0.1 * np.ones_like(du)], 1)
+    return {"t": t, "q": q, "heatmap": x[:, 0, ::8, ::8]}
+
+
+def scene(n: int, seed: int = 0) -> list[np.ndarray]:
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        img = rng.integers(0, 20, (600, 960)).astype(np.float64)
+        cu, cv, r = rng.uniform(250, 700), rng.uniform(180, 420), rng.uniform(40, 150)
+        v, u = np.mgrid[0:600, 0:960]
+        img += 200 * np.exp(-((u - cu) ** 2 + (v - cv) ** 2) / (2 * r**2))
+        out.append(np.clip(img, 0, 255).astype(np.uint8))
+    return out
+
+
+def test_settings_from_config_and_export_agree(tiny_config):
+    cfg = tiny_config(**{"model.detector.refine_passes": 1, "data.crop_scale": 1.3})
+    s = PipelineSettings.from_config(cfg)
+    export = {
+        "detector": {"input_size": [48, 80], "refine_passes": 1, "refine_scale": 2.0},
+        "pose": {"input_size": [48, 48]},
+        "crop_scale": 1.3,
+    }
+    assert PipelineSettings.from_export(export) == s
+    assert s.det_wh == (80, 48) and s.crop_wh == (48, 48)
+    # exports that predate refinement: no passes
+    old = {**export, "detector": {"input_size": [48, 80]}}
+    assert PipelineSettings.from_export(old).refine_passes == 0
+
+
+def test_stages_see_the_inputs_they_should():
+    seen: dict[str, list] = {"det": [], "pose": []}
+
+    def det(x):
+        seen["det"].append(x.shape)
+        return centroid_detector(x)
+
+    def pose(x):
+        seen["pose"].append(x.shape)
+        return moment_pose(x)
+
+    imgs = scene(3)
+    res = Pipeline(Backend(det, pose), SETTINGS).infer(imgs, CAM)
+    assert seen["det"] == [(3, 1, 80, 128)] * 2 and seen["pose"] == [(3, 1, 48, 48)]
+    assert res["q"].shape == (3, 4) and res["r"].shape == (3, 3)
+    np.testing.assert_allclose(np.linalg.norm(res["q"], axis=1), 1.0)
+    assert np.all(res["det_ms"] > 0) and np.all(res["pose_ms"] > 0)
+    # the refinement pass sees the full-resolution window: a box that differs
+    assert np.abs(res["box"] - res["box_coarse"]).max() > 0.5
+    none = Pipeline(Backend(det, pose), replace(SETTINGS, refine_passes=0)).infer(imgs, CAM)
+    np.testing.assert_array_equal(none["box"], none["box_coarse"])
+    np.testing.assert_allclose(none["box_coarse"], res["box_coarse"])
+
+
+def test_decoding_is_replaceable_and_gets_every_named_output():
+    got = {}
+
+    def decode(outputs, crops, cameras):
+        got.update(outputs=dict(outputs), crops=list(crops), cameras=list(cameras))
+        return decode_crop_pose(outputs, crops, cameras)
+
+    imgs = scene(2)
+    small = [im[::2, ::2].copy() for im in imgs]  # a 480x300 image: the camera is scaled
+    pipe = Pipeline(Backend(centroid_detector, moment_pose), SETTINGS, decode=decode)
+    res = pipe.infer([imgs[0], small[1]], CAM)
+    assert set(got["outputs"]) == {"t", "q", "heatmap"}
+    assert [c.size for c in got["cameras"]] == [(960, 600), (480, 300)]
+    assert [(c.out_w, c.out_h) for c in got["crops"]] == [(48, 48)] * 2
+    ref = Pipeline(Backend(centroid_detector, moment_pose), SETTINGS).infer([imgs[0]], CAM)
+    np.testing.assert_allclose(res["r"][0], ref["r"][0])
+
+
+def test_matcher_inputs_and_empty_batches():
+    pipe = Pipeline(Backend(centroid_detector, moment_pose), SETTINGS)
+    imgs = scene(1)
+    calls = []
+
+    def matcher(im):
+        calls.append(im.shape)
+        return im
+
+    pipe.infer(imgs, CAM, matcher=matcher)
+    assert calls == [(600, 960)]
+    empty = pipe.infer([], CAM)
+    assert empty["q"].shape == (0, 4) and empty["box_coarse"].shape == (0, 4)
+    with pytest.raises(SatposeError, match="grayscale"):
+        pipe.infer([np.zeros((60, 96, 3), np.uint8)], CAM)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_float_level_box_changes_stay_float_level(seed):
+    """Two detectors whose boxes differ by 2e-7 (normalised; a backend's float
+    rounding): the boxes and poses differ by a like amount."""
+    imgs = scene(3, seed)
+
+    def nudged(sign):
+        def det(x):
+            return centroid_detector(x) + sign * 1e-7
+
+        return Pipeline(Backend(det, moment_pose), SETTINGS)
+
+    a, b = nudged(-1).infer(imgs, CAM), nudged(1).infer(imgs, CAM)
+    assert np.abs(a["box"] - b["box"]).max() < 1e-3
+    assert np.abs(a["q"] - b["q"]).max() < 1e-6
+    np.testing.assert_allclose(a["r"], b["r"], rtol=1e-5, atol=1e-6)
