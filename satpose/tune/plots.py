@@ -13,7 +13,7 @@ import numpy as np
 import optuna
 import torch
 
-from satpose.fileio import atomic_path
+from satpose.fileio import atomic_path, atomic_write_text
 from satpose.tune.config import TuneConfig
 from satpose.tune.posterior import (
     StudyGP,
@@ -23,12 +23,6 @@ from satpose.tune.posterior import (
     value_to_score,
 )
 from satpose.tune.study import FAIL_REASON, SCORE, SURPLUS
-
-
-def _atomic_write(path: Path, write) -> None:  # noqa: ANN001
-    """Call ``write(tmp)`` on a temp path that then replaces ``path`` (never half a file)."""
-    with atomic_path(path) as tmp:
-        write(tmp)
 
 
 def _fmt(v: Any) -> str:
@@ -54,32 +48,33 @@ def trial_rows(study: optuna.Study, cfg: TuneConfig) -> list[dict[str, Any]]:
 
 
 def write_trials_csv(rows: list[dict[str, Any]], path: Path) -> None:
-    def write(tmp: Path) -> None:
-        with tmp.open("w", newline="") as f:
-            if rows:
-                w = csv.DictWriter(f, fieldnames=list(rows[0]))
-                w.writeheader()
-                w.writerows(rows)
+    with atomic_path(path) as tmp, tmp.open("w", newline="") as f:
+        if rows:
+            w = csv.DictWriter(f, fieldnames=list(rows[0]))
+            w.writeheader()
+            w.writerows(rows)
 
-    _atomic_write(path, write)
+
+def _figure(size: tuple[float, float], ncols: int = 1):  # noqa: ANN202
+    # a bare Figure, not pyplot: pyplot keeps every figure in process-wide state
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=size)
+    return fig, fig.subplots(1, ncols, squeeze=False)[0]
 
 
 def _save(fig, path: Path) -> None:  # noqa: ANN001
-    import matplotlib.pyplot as plt
-
-    _atomic_write(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110, bbox_inches="tight"))
-    plt.close(fig)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=110, bbox_inches="tight")
 
 
 def plot_table(rows: list[dict[str, Any]], path: Path, max_rows: int = 60) -> None:
     """The table of trials as an image (the best ``max_rows`` by score if there are more)."""
-    import matplotlib.pyplot as plt
-
     shown = sorted(rows, key=lambda r: (r["score"] == "", r["score"] or 0.0))[:max_rows]
     shown.sort(key=lambda r: r["trial"])
     cols = [c for c in (shown[0] if shown else {"trial": 0}) if c != "value"]
     cells = [[_fmt(r[c])[:40] for c in cols] for r in shown] or [["" for _ in cols]]
-    fig, ax = plt.subplots(figsize=(min(2 + 1.3 * len(cols), 20), 0.6 + 0.28 * len(cells)))
+    fig, (ax,) = _figure((min(2 + 1.3 * len(cols), 20), 0.6 + 0.28 * len(cells)))
     ax.axis("off")
     table = ax.table(cellText=cells, colLabels=cols, loc="center", cellLoc="right")
     table.auto_set_font_size(False)
@@ -90,10 +85,8 @@ def plot_table(rows: list[dict[str, Any]], path: Path, max_rows: int = 60) -> No
 
 def plot_history(study: optuna.Study, cfg: TuneConfig, path: Path) -> None:
     """Score of each finished trial and the best so far, against trial number."""
-    import matplotlib.pyplot as plt
-
     done = [t for t in study.get_trials(deepcopy=False) if t.value is not None]
-    fig, ax = plt.subplots(figsize=(7, 4))
+    fig, (ax,) = _figure((7, 4))
     if done:
         n = [t.number for t in done]
         s = [value_to_score(t.value, cfg.study.log_score) for t in done]
@@ -112,13 +105,11 @@ def plot_history(study: optuna.Study, cfg: TuneConfig, path: Path) -> None:
 def plot_slices(gp: StudyGP, optimum: dict, cfg: TuneConfig, path: Path, n: int = 100) -> None:
     """GP posterior mean +- 2 sd along each numeric hyperparameter through the stable
     optimum (other hyperparameters held there), with the observed trials."""
-    import matplotlib.pyplot as plt
-
     names = [k for k, s in cfg.space.items() if s.type != "categorical"]
     if not names:
         return
-    fig, axes = plt.subplots(1, len(names), figsize=(3.6 * len(names), 3.4), squeeze=False)
-    for ax, name in zip(axes[0], names, strict=True):
+    fig, axes = _figure((3.6 * len(names), 3.4), ncols=len(names))
+    for ax, name in zip(axes, names, strict=True):
         spec = cfg.space[name]
         if spec.log:
             grid = np.geomspace(spec.low, spec.high, n)
@@ -144,8 +135,8 @@ def plot_slices(gp: StudyGP, optimum: dict, cfg: TuneConfig, path: Path, n: int 
             ax.set_yscale("log")
         ax.set_xlabel(name)
         ax.grid(alpha=0.3)
-    axes[0][0].set_ylabel("score")
-    axes[0][0].legend(fontsize=7)
+    axes[0].set_ylabel("score")
+    axes[0].legend(fontsize=7)
     fig.suptitle("GP posterior slices through the stable optimum")
     _save(fig, path)
 
@@ -175,10 +166,7 @@ def finalise(study: optuna.Study, cfg: TuneConfig, out: Path) -> dict:
         if results[key] is not None:
             study.set_user_attr(key, json.loads(json.dumps(results[key], default=_jsonable)))
 
-    def write_json(tmp: Path) -> None:
-        tmp.write_text(json.dumps(results, indent=2, default=_jsonable) + "\n")
-
-    _atomic_write(out / "results.json", write_json)
+    atomic_write_text(out / "results.json", json.dumps(results, indent=2, default=_jsonable) + "\n")
     write_trials_csv(rows, out / "trials.csv")
     plot_table(rows, out / "trials.png")
     plot_history(study, cfg, out / "history.png")
