@@ -21,7 +21,8 @@ import os
 import socket
 import time
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -274,19 +275,31 @@ def _report(cfg: TuneConfig, write: Callable[[str], None]) -> Callable[..., None
     return callback
 
 
+@contextmanager
+def _optuna_quiet() -> Iterator[None]:
+    """Optuna's per-trial INFO lines off (the study prints its own), restored after:
+    the verbosity is process-wide, so a library call must not leave it changed."""
+    before = optuna.logging.get_verbosity()
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    try:
+        yield
+    finally:
+        optuna.logging.set_verbosity(before)
+
+
 def open_study(cfg: TuneConfig, name: str, storage_url: str, seed: int | None = None):  # noqa: ANN201
     """Create or load the study (minimise), with this worker's sampler."""
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
     storage = open_storage(storage_url, cfg.study)
     seed = cfg.sampler.seed if seed is None else seed
     try:
-        return optuna.create_study(
-            study_name=name,
-            storage=storage,
-            sampler=_make_worker_sampler(cfg, seed),
-            direction="minimize",
-            load_if_exists=True,
-        )
+        with _optuna_quiet():
+            return optuna.create_study(
+                study_name=name,
+                storage=storage,
+                sampler=_make_worker_sampler(cfg, seed),
+                direction="minimize",
+                load_if_exists=True,
+            )
     except optuna.exceptions.DuplicatedStudyError:  # created by another worker meanwhile
         return optuna.load_study(
             study_name=name, storage=storage, sampler=_make_worker_sampler(cfg, seed)
@@ -305,23 +318,23 @@ def run_worker(
     """Run trials until the study has ``n_trials`` finished ones (all workers together)."""
     from tqdm import tqdm
 
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
     objective = make_objective(cfg, score_fn, out, n_trials)
     bar = tqdm(total=n_trials, desc="trials", unit="trial", disable=not show_progress)
     callbacks = [_report(cfg, tqdm.write if show_progress else print)]
     try:
-        while True:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-                optuna.storages.fail_stale_trials(study)
-            finished, running, waiting = progress(study.get_trials(deepcopy=False))
-            bar.n = min(finished, n_trials)
-            bar.refresh()
-            if finished >= n_trials:
-                break
-            if waiting > 0 or finished + running < n_trials:
-                study.optimize(objective, n_trials=1, catch=(Exception,), callbacks=callbacks)
-            else:  # the last trials are running elsewhere: wait for them (or for them to go stale)
-                time.sleep(cfg.study.poll_seconds)
+        with _optuna_quiet():
+            while True:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+                    optuna.storages.fail_stale_trials(study)
+                finished, running, waiting = progress(study.get_trials(deepcopy=False))
+                bar.n = min(finished, n_trials)
+                bar.refresh()
+                if finished >= n_trials:
+                    break
+                if waiting > 0 or finished + running < n_trials:
+                    study.optimize(objective, n_trials=1, catch=(Exception,), callbacks=callbacks)
+                else:  # the last trials run elsewhere: wait for them (or for them to go stale)
+                    time.sleep(cfg.study.poll_seconds)
     finally:
         bar.close()

@@ -250,6 +250,17 @@ def test_study_outputs_failures_and_log_score(tmp_path) -> None:
     assert [(t.number, t.state, t.params) for t in study.trials[:9]] == before
 
 
+def test_a_study_leaves_optuna_logging_as_it_found_it(tmp_path) -> None:
+    cfg = _cfg({"a": {"low": 0.0, "high": 1.0}})
+    optuna.logging.set_verbosity(optuna.logging.INFO)
+    try:
+        run_study(cfg, "q", tmp_path, trials=2, score_fn=lambda p, _: p["a"] + 1.0,
+                  progress=False, report=False)  # fmt: skip
+        assert optuna.logging.get_verbosity() == optuna.logging.INFO
+    finally:
+        optuna.logging.set_verbosity(optuna.logging.WARNING)
+
+
 def test_cli_errors_and_report_only(tmp_path) -> None:
     """Bad input is a SatposeError naming the file; --trials 0 on an empty study needs no
     dataset and reports that nothing has finished."""
