@@ -1,10 +1,12 @@
-"""Latency per image at batch 1 of the whole inference path (detector on the
-downscaled image + crop + pose network + decoding), PyTorch eager vs ONNX Runtime,
-same model, same images, same thread count.
+"""The whole inference pipeline (detector on the downscaled image, its refinement
+pass, crop, pose network, decoding) on PyTorch eager and on ONNX Runtime, same
+model, same images, same thread count: latency per image at batch 1, and how far
+the two backends' boxes and poses lie apart end to end (``--agree``).
 
     python bench/bench_onnx.py                    # untrained quick-preset networks
     python bench/bench_onnx.py --run runs/quick   # a trained run (exported here)
     python bench/bench_onnx.py --preset paper --threads 2 --repeat 50
+    python bench/bench_onnx.py --run runs/quick --images DIR --agree 100 --repeat 0
 
 Latency does not depend on the weights, so without ``--run`` the networks of the
 preset are built with random weights. Images are 1920x1200 8-bit gray (SPEED size)
@@ -69,6 +71,50 @@ def timed(fn, images, warmup: int, repeat: int) -> list[float]:
     return times
 
 
+def _infer_all(pred, images: list[np.ndarray], batch_size: int) -> dict[str, np.ndarray]:
+    parts = [pred.infer(images[s : s + batch_size]) for s in range(0, len(images), batch_size)]
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+
+
+def _print_differences(title: str, ref: dict, got: dict) -> None:
+    from satpose.metrics import rotation_error_deg
+
+    sign = np.sign(np.sum(ref["q"] * got["q"], axis=1, keepdims=True))
+    rows = {
+        "coarse box (px)": np.abs(got["box_coarse"] - ref["box_coarse"]).max(1),
+        "box (px)": np.abs(got["box"] - ref["box"]).max(1),
+        "q component": np.abs(got["q"] * sign - ref["q"]).max(1),
+        "r component (m)": np.abs(got["r"] - ref["r"]).max(1),
+        "attitude (deg)": np.atleast_1d(rotation_error_deg(got["q"], ref["q"])),
+    }
+    print(title)
+    for name, v in rows.items():
+        print(f"  {name:<16} max {v.max():.2e}  median {np.median(v):.2e}")
+
+
+def agreement(eager, ort, images: list[np.ndarray], batch_size: int = 16) -> None:
+    """Print the largest and the median difference per image of the boxes (px), the
+    quaternion and position components and the attitude (deg): ONNX Runtime against
+    PyTorch, then PyTorch against itself with its detector's normalised boxes offset
+    by 1e-6 (what the networks' own sensitivity makes of a float-level change)."""
+
+    from satpose.inference.pipeline import Backend
+
+    h, w = images[0].shape
+    ref = _infer_all(eager, images, batch_size)
+    got = _infer_all(ort, images, batch_size)
+    _print_differences(
+        f"end-to-end |ONNX Runtime - PyTorch|, {len(images)} images {w}x{h}:", ref, got
+    )
+    be = eager.pipeline.backend
+    eager.pipeline.backend = Backend(lambda x: be.detect(x) + 1e-6, be.pose, be.name)
+    try:
+        nudged = _infer_all(eager, images, batch_size)
+    finally:
+        eager.pipeline.backend = be
+    _print_differences("PyTorch, detector boxes + 1e-6 (normalised) vs as they are:", ref, nudged)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--run", type=Path, help="trained run folder (default: untrained preset)")
@@ -79,10 +125,10 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=40)
     ap.add_argument("--exporter", default="dynamo", choices=["dynamo", "torchscript"])
     ap.add_argument("--keep", type=Path, help="write the export here (reused when present)")
+    ap.add_argument("--agree", type=int, default=0, help="images for the agreement check")
     args = ap.parse_args()
 
     import torch
-    from satpose.inference.onnx_predict import OnnxPredictor
 
     from satpose.data.images import list_images, read_gray
     from satpose.inference.export import export_run
@@ -98,13 +144,18 @@ def main() -> None:
             res = export_run(run, onnx_dir, exporter=args.exporter)
             print(f"export ({res.exporter}): {time.perf_counter() - t0:.1f} s, "
                   f"max |ORT - torch| on network outputs {res.max_abs_diff:.1e}")  # fmt: skip
+        n = max(20, args.agree)
         images = (
-            [read_gray(p) for p in list_images([args.images])[:20]]
+            [read_gray(p) for p in list_images([args.images])[:n]]
             if args.images
-            else make_images(10)
+            else make_images(max(10, args.agree))
         )
         eager = Predictor.from_run(run)
-        ort = OnnxPredictor.load(onnx_dir, threads=args.threads)
+        ort = Predictor.from_export(onnx_dir, threads=args.threads)
+        if args.agree:
+            agreement(eager, ort, images[: args.agree])
+        if not args.repeat:
+            return
         h, w = images[0].shape
         print(f"images {w}x{h}, batch 1, {args.threads} threads, {args.repeat} timed runs "
               f"after {args.warmup} warm-up; torch {torch.__version__}")  # fmt: skip
