@@ -16,7 +16,7 @@ def command(
         "dynamo",
         "--exporter",
         help="dynamo (torch.export-based, the default) or torchscript (deprecated by "
-        "PyTorch, about 4x faster to export).",
+        "PyTorch, several times faster to export).",
     ),
     check: bool = typer.Option(
         True, "--check/--no-check", help="Compare ONNX Runtime with PyTorch on random inputs."
@@ -24,7 +24,7 @@ def command(
 ) -> None:
     """Export the detector and the pose network as ONNX for torch-free inference.
 
-    Exporting takes about a minute on 2 CPU cores.
+    Exporting the quick preset's networks takes about half a minute on 2 CPU cores.
 
     Writes OUT/detector.onnx, OUT/pose.onnx and OUT/satpose_export.json (camera, input
     sizes, crop and pose-decoding constants). Run it with `satpose predict OUT IMAGES...`

@@ -5,7 +5,8 @@ without torch (see that module for the folder layout).
 Exporter: torch's ``torch.export``-based ONNX exporter (``dynamo=True``, the default
 since PyTorch 2.9), with a dynamic batch axis and the weights inside each file. The
 TorchScript exporter (``exporter="torchscript"``) is kept as a fallback: it exports
-this model too, about four times faster, but PyTorch has deprecated it.
+this model too, several times faster (5 s against 48 s for the tests' tiny
+networks), but PyTorch has deprecated it.
 """
 
 from __future__ import annotations
