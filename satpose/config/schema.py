@@ -88,6 +88,7 @@ class LossConfig(_Strict):
     rotation: Literal["cosine", "geodesic"] = "cosine"
     beta: float = Field(0.01, gt=0.0)  # smooth-L1 knee of the translation loss
     detector_weight: float = Field(1.0, ge=0.0)
+    keypoint_weight: float = Field(1.0, ge=0.0)  # the keypoint head's loss (when it has one)
 
 
 class RuntimeConfig(_Strict):

@@ -73,7 +73,8 @@ def evaluate_labels(
     bs = batch_size or (int(cfg.data.batch_size) if cfg is not None else 16)
     modes = [m.training for m in modules]
     keys = ("q", "r", "box", "box_coarse", "det_ms", "pose_ms")
-    parts: dict[str, list] = {k: [] for k in (*keys, "gt")}
+    parts: dict[str, list] = {k: [] for k in (*keys, "gt", "method")}
+    per_method: dict[str, list] = {}
     try:
         for m in modules:
             m.eval()
@@ -84,22 +85,37 @@ def evaluate_labels(
                 res = pipe.infer(imgs, camera, matcher=matcher)
                 for k in keys:
                     parts[k].append(res[k])
+                parts["method"].append(np.asarray(res.get("method", ["pose"] * len(chunk))))
+                for name, pose in res.get("poses", {}).items():
+                    per_method.setdefault(name, []).append(pose)
                 parts["gt"].append(true_boxes(chunk, imgs, camera))
                 bar.update(len(chunk))
     finally:
         for m, mode in zip(modules, modes, strict=True):
             m.train(mode)
     cat = {k: np.concatenate(v) for k, v in parts.items()}
-    rows = per_image_table(
-        [lb.filename for lb in labels],
-        cat["q"],
-        cat["r"],
-        np.stack([lb.q for lb in labels]),
-        np.stack([lb.r for lb in labels]),
-        cat["box"],
-        cat["gt"],
-    )
+    names = [lb.filename for lb in labels]
+    q_gt, r_gt = np.stack([lb.q for lb in labels]), np.stack([lb.r for lb in labels])
+    rows = per_image_table(names, cat["q"], cat["r"], q_gt, r_gt, cat["box"], cat["gt"])
     summary = summarize(rows)
+    if len(per_method) > 1 or (per_method and "transformer" not in per_method):
+        # one summary per method on the same images and boxes (Table II's rows)
+        summary["methods"] = {
+            name: summarize(
+                per_image_table(
+                    names,
+                    np.concatenate([p[0] for p in poses]),
+                    np.concatenate([p[1] for p in poses]),
+                    q_gt,
+                    r_gt,
+                    cat["box"],
+                    cat["gt"],
+                )
+            )
+            for name, poses in per_method.items()
+        }
+        used, counts = np.unique(cat["method"].astype(str), return_counts=True)
+        summary["method_counts"] = {str(k): int(v) for k, v in zip(used, counts, strict=True)}
     iou0 = bbox_iou(cat["box_coarse"], cat["gt"])
     summary["mean_iou_coarse"] = float(np.nanmean(iou0)) if np.isfinite(iou0).any() else None
     summary["mean_ms_per_image"] = float(np.mean(cat["det_ms"] + cat["pose_ms"]))

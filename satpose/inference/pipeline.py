@@ -8,8 +8,10 @@ Everything else, the image resizes, the refinement windows, the crops and the
 decoding, is numpy / OpenCV here, so both backends run exactly the same code between
 the networks and differ only by the networks' float rounding (about 1e-6).
 
-Decoding is a separate, replaceable step (:attr:`Pipeline.decode`): it maps the pose
-network's named outputs, the crops and the cameras to ``(q, r)``.
+Decoding is a separate, replaceable step (:attr:`Pipeline.decode`, by default
+:func:`satpose.inference.decode.decode_outputs`: the transformer's pose, keypoints +
+PnP, or both fused): it maps the pose network's named outputs, the crops and the
+cameras to ``q``, ``r`` and what else it reports.
 """
 
 from __future__ import annotations
@@ -24,9 +26,11 @@ from satpose.data.preprocess import to_float
 from satpose.errors import SatposeError
 from satpose.geometry import Camera
 from satpose.geometry.crop import CropTransform, apply_crop, crop_window, detector_input
+from satpose.inference.decode import decode_outputs
 
-#: ``decode(outputs, crops, cameras) -> (q (N, 4), r (N, 3))``.
-Decoder = Callable[[Mapping[str, np.ndarray], Sequence[CropTransform], Sequence[Camera]], tuple]
+#: ``decode(outputs, crops, cameras) -> {"q": (N, 4), "r": (N, 3), ...}``: the pose of
+#: each image and whatever else the decoding reports (method, keypoints, ...).
+Decoder = Callable[[Mapping[str, np.ndarray], Sequence[CropTransform], Sequence[Camera]], dict]
 
 
 @dataclass(frozen=True)
@@ -86,23 +90,6 @@ class Backend:
 def camera_for(camera: Camera, width: int, height: int) -> Camera:
     """``camera`` scaled to an image of ``width x height`` (itself at its own size)."""
     return camera if camera.size == (width, height) else camera.scaled(width, height)
-
-
-def decode_crop_pose(
-    outputs: Mapping[str, np.ndarray], crops: Sequence[CropTransform], cameras: Sequence[Camera]
-) -> tuple[np.ndarray, np.ndarray]:
-    """The crop-relative ``t`` and allocentric ``q`` outputs
-    (:mod:`satpose.model.pose_param`) to ``q_vbs2tango`` and ``r``, per image."""
-    from satpose.model.pose_param import decode_pose
-
-    t_par = np.asarray(outputs["t"], dtype=np.float64)
-    q_par = np.asarray(outputs["q"], dtype=np.float64)
-    n = len(crops)
-    q, r = np.zeros((n, 4)), np.zeros((n, 3))
-    for i, (c, cam) in enumerate(zip(crops, cameras, strict=True)):
-        qi, ri = decode_pose(t_par[i : i + 1], q_par[i : i + 1], c, cam)
-        q[i], r[i] = qi[0], ri[0]
-    return q, r
 
 
 def refine_window(box: np.ndarray, det_wh: tuple[int, int], scale: float) -> CropTransform:
@@ -165,15 +152,17 @@ class Pipeline:
 
     backend: Backend
     settings: PipelineSettings
-    decode: Decoder = field(default=decode_crop_pose)
+    decode: Decoder = field(default=decode_outputs)
 
     def infer(
         self, images: Sequence[np.ndarray], camera: Camera, *, matcher=None
     ) -> dict[str, np.ndarray]:
         """Poses of 8-bit gray images ``(H, W)`` of any sizes (``camera`` is scaled to
         each): ``q (N, 4)``, ``r (N, 3)``, ``box (N, 4)`` (after the refinement
-        passes), ``box_coarse (N, 4)`` (pass 0 alone) and ``det_ms`` / ``pose_ms``
-        (each stage's wall time with its pre/post-processing, divided by N)."""
+        passes), ``box_coarse (N, 4)`` (pass 0 alone), ``det_ms`` / ``pose_ms`` (each
+        stage's wall time with its pre/post-processing, divided by N) and what the
+        decoder adds (:func:`~satpose.inference.decode.decode_outputs`: ``method``,
+        ``poses`` per method, keypoints, ...)."""
         n = len(images)
         if n == 0:
             return _empty()
@@ -191,11 +180,10 @@ class Pipeline:
         x = np.stack([apply_crop(im, c) for im, c in zip(fimgs, crops, strict=True)])
         outputs = self.backend.pose(x[:, None].astype(np.float32))
         cams = [camera_for(camera, im.shape[1], im.shape[0]) for im in imgs]
-        q, r = self.decode(outputs, crops, cams)
+        decoded = self.decode(outputs, crops, cams)
         t2 = time.perf_counter()
         return {
-            "q": q,
-            "r": r,
+            **decoded,
             "box": boxes,
             "box_coarse": coarse,
             "det_ms": np.full(n, 1e3 * (t1 - t0) / n),

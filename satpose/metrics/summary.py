@@ -28,8 +28,9 @@ def _stat(fn: Callable[[np.ndarray], Any], x: np.ndarray, *, skip_nan: bool) -> 
 
 def summarize(per_image: Table, *, split: str = "", dataset: str = "") -> dict[str, Any]:
     """Summary in the ``metrics.json`` layout: Table II (mean / median IoU, rotation
-    error in degrees, translation error in metres), the SPEED and SPEED+ scores and
-    the mean / median relative translation error.
+    error in degrees, translation error in metres), the SPEED and SPEED+ scores,
+    the mean / median relative translation error and the share of attitudes more
+    than 90 degrees off (flips).
 
     ``per_image`` is a list of rows (:func:`~satpose.metrics.per_image_table`,
     :func:`~satpose.metrics.read_per_image_csv`), a mapping of column name to array
@@ -59,6 +60,9 @@ def summarize(per_image: Table, *, split: str = "", dataset: str = "") -> dict[s
         "speedplus_score": pose(np.mean, "score_speedplus"),
         "mean_t_rel": pose(np.mean, "e_t_rel"),
         "median_t_rel": pose(np.median, "e_t_rel"),
+        # attitude more than 90 deg off: a flip (e.g. the Tango body's near half-turn
+        # symmetry about its z axis), the share of images
+        "share_rot_over_90": pose(lambda e: np.mean(e > 90.0), "e_rot_deg"),
         "split": split,
         "dataset": dataset,
     }

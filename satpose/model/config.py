@@ -6,22 +6,46 @@ plain field here.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 
+class KeypointHeadConfig(BaseModel):
+    """The keypoint head (:mod:`satpose.model.keypoint_head`) on the pose network's
+    backbone: ``levels`` are the backbone levels it fuses (finest first; its heatmaps
+    have the finest one's stride), ``sigma`` the std of the Gaussian it is trained
+    to put about each keypoint, in crop pixels."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    levels: tuple[int, ...] = (1, 2, 3, 4)
+    channels: int = Field(64, ge=8)
+    sigma: float = Field(4.0, gt=0.0)
+
+    @model_validator(mode="after")
+    def _check(self) -> KeypointHeadConfig:
+        if not self.levels or list(self.levels) != sorted(set(self.levels)):
+            raise ValueError("keypoint head levels must be increasing, e.g. [1, 2, 3, 4]")
+        return self
+
+
 class PoseNetConfig(BaseModel):
-    """The dual-channel transformer (paper IV.C, IV.D).
+    """The dual-channel transformer (paper IV.C, IV.D), and the keypoint head.
 
     ``level_t`` / ``level_r`` index the backbone's feature levels (timm
     ``features_only``; for EfficientNet 0..4 are strides 2, 4, 8, 16, 32): P_t feeds
     the translation channel, P_r the orientation channel, and they must differ.
+    ``heads`` names what the network predicts: ``transformer`` (the paper's two
+    channels: translation and attitude) and/or ``keypoints`` (heatmaps of the 11
+    Tango keypoints, for PnP), both on one backbone.
     """
 
     model_config = ConfigDict(extra="forbid")
 
     name: str = "dual_transformer"
+    heads: tuple[Literal["transformer", "keypoints"], ...] = ("transformer",)
+    keypoints: KeypointHeadConfig = KeypointHeadConfig()
     backbone: str = "efficientnet_b0"
     in_chans: int = Field(1, ge=1)
     input_size: tuple[int, int] = (160, 160)  # (height, width) of the crop
@@ -41,6 +65,8 @@ class PoseNetConfig(BaseModel):
 
     @model_validator(mode="after")
     def _check(self) -> PoseNetConfig:
+        if not self.heads or len(set(self.heads)) != len(self.heads):
+            raise ValueError("heads must name transformer and/or keypoints, each once")
         if self.level_t == self.level_r:
             raise ValueError("level_t and level_r must be different feature levels")
         if self.d_model % 4:
@@ -55,8 +81,13 @@ class PoseNetConfig(BaseModel):
 class DetectorConfig(BaseModel):
     """The spacecraft detector on the downscaled full image.
 
-    ``input_size`` is (height, width); ``levels`` are the two backbone levels fused
-    (finer one first) for the dense box head.
+    ``name`` picks the network: ``edge_detector`` (the box's four edges as 1-D
+    distributions, :mod:`satpose.model.edge_detector`) or ``box_detector`` (a dense
+    FCOS-style head with a soft-voted box, :mod:`satpose.model.detector`; the default
+    here, so that run folders that do not name one load as they were written).
+    ``input_size`` is (height, width); ``levels`` are the backbone levels fused (finer
+    first; ``box_detector`` takes exactly two), ``channels`` the width of the fused
+    features.
 
     Coarse-to-fine: after the pass on the downscaled whole image, ``refine_passes``
     more passes of the same network run on a full-resolution window about the last
@@ -64,6 +95,10 @@ class DetectorConfig(BaseModel):
     this the detector is trained on such windows too: a fraction
     ``refine_train_fraction`` of its training inputs are windows about jittered true
     boxes in which the object fills ``refine_train_fill`` of the window's side.
+
+    A detection whose confidence (the ``edge_detector``'s: the probability mass of
+    each edge's distribution near its expected position, the least of the four) is
+    below ``min_confidence`` is flagged (no spacecraft found, or an unreadable output).
     """
 
     model_config = ConfigDict(extra="forbid")
@@ -72,13 +107,14 @@ class DetectorConfig(BaseModel):
     backbone: str = "tinynet_d"
     in_chans: int = Field(1, ge=1)
     input_size: tuple[int, int] = (160, 256)
-    levels: tuple[int, int] = (2, 3)
+    levels: tuple[int, ...] = (2, 3)
     channels: int = Field(64, ge=8)
     drop_path_rate: float = Field(0.0, ge=0.0, lt=1.0)
     refine_passes: int = Field(0, ge=0, le=4)
     refine_scale: float = Field(2.0, ge=1.0, le=8.0)
     refine_train_fraction: float = Field(0.0, ge=0.0, le=1.0)
     refine_train_fill: tuple[float, float] = (0.2, 0.7)
+    min_confidence: float = Field(0.25, ge=0.0, le=1.0)
 
     @model_validator(mode="before")
     @classmethod
@@ -94,8 +130,8 @@ class DetectorConfig(BaseModel):
         lo, hi = self.refine_train_fill
         if not 0.0 < lo <= hi <= 1.0:
             raise ValueError("refine_train_fill must be (low, high) with 0 < low <= high <= 1")
-        if self.levels[0] >= self.levels[1]:
-            raise ValueError("detector levels must be (finer, coarser), e.g. (2, 3)")
+        if not self.levels or list(self.levels) != sorted(set(self.levels)):
+            raise ValueError("detector levels must be increasing (finer first), e.g. (2, 3)")
         if min(self.input_size) < 32:
             raise ValueError("input_size must be at least 32 x 32")
         return self

@@ -96,11 +96,14 @@ class TransformerChannel(nn.Module):
 
 
 class DualChannelPoseNet(nn.Module):
-    """Crop ``(B, in_chans, H, W)`` in [0, 1] -> ``{"t": (B, 3), "q": (B, 4)}``.
+    """Crop ``(B, in_chans, H, W)`` in [0, 1] -> ``{"t": (B, 3), "q": (B, 4)}`` and/or
+    ``{"heatmaps": (B, 11, h, w)}``, by ``cfg.heads``.
 
     ``t`` is :mod:`~satpose.model.pose_param`'s ``(du, dv, log_s)``, ``q`` the
     allocentric unit quaternion; decode with
-    :func:`satpose.model.pose_param.decode_pose`.
+    :func:`satpose.model.pose_param.decode_pose`. ``heatmaps`` are the keypoint
+    head's logits at stride :attr:`heatmap_stride` of the crop; decode with
+    :func:`satpose.model.heatmaps.decode_heatmaps`.
     """
 
     def __init__(self, cfg: PoseNetConfig) -> None:
@@ -108,7 +111,12 @@ class DualChannelPoseNet(nn.Module):
         import timm
 
         self.cfg = cfg
-        levels = sorted({cfg.level_t, cfg.level_r})
+        use_t = "transformer" in cfg.heads
+        use_k = "keypoints" in cfg.heads
+        levels = sorted(
+            ({cfg.level_t, cfg.level_r} if use_t else set())
+            | (set(cfg.keypoints.levels) if use_k else set())
+        )
         self.backbone = timm.create_model(
             cfg.backbone,
             pretrained=False,
@@ -120,17 +128,32 @@ class DualChannelPoseNet(nn.Module):
         chans = dict(zip(levels, self.backbone.feature_info.channels(), strict=True))
         self.strides = dict(zip(levels, self.backbone.feature_info.reduction(), strict=True))
         self._pos = {lvl: i for i, lvl in enumerate(levels)}
-        self.translation = TransformerChannel(chans[cfg.level_t], 3, cfg)
-        self.orientation = TransformerChannel(chans[cfg.level_r], 4, cfg)
+        if use_t:
+            self.translation = TransformerChannel(chans[cfg.level_t], 3, cfg)
+            self.orientation = TransformerChannel(chans[cfg.level_r], 4, cfg)
+        if use_k:
+            from satpose.model.keypoint_head import KeypointHead
+            from satpose.tango import KEYPOINTS
+
+            kl = cfg.keypoints.levels
+            self.keypoint_head = KeypointHead(
+                [chans[lv] for lv in kl], cfg.keypoints.channels, len(KEYPOINTS)
+            )
+            self.heatmap_stride = int(self.strides[kl[0]])
 
     def forward(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
         # [0, 1] -> roughly zero-mean unit-range input for the randomly initialised net
         feats = self.backbone(x * 2.0 - 1.0)
-        p_t = feats[self._pos[self.cfg.level_t]]
-        p_r = feats[self._pos[self.cfg.level_r]]
-        t = self.translation(p_t)
-        q = quaternion_activation(self.orientation(p_r).float())
-        return {"t": t.float(), "q": q}
+        out: dict[str, torch.Tensor] = {}
+        if "transformer" in self.cfg.heads:
+            p_t = feats[self._pos[self.cfg.level_t]]
+            p_r = feats[self._pos[self.cfg.level_r]]
+            out["t"] = self.translation(p_t).float()
+            out["q"] = quaternion_activation(self.orientation(p_r).float())
+        if "keypoints" in self.cfg.heads:
+            kf = [feats[self._pos[lv]] for lv in self.cfg.keypoints.levels]
+            out["heatmaps"] = self.keypoint_head(kf).float()
+        return out
 
 
 @register_model("pose")

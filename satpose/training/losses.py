@@ -5,8 +5,13 @@
   gradient stays finite at zero error);
 - translation: smooth L1 on the crop-relative parameterisation of
   :mod:`satpose.model.pose_param`;
-- detector: GIoU (torchvision) + L1 on normalised boxes;
-- the joint loss of a training batch: pose + ``loss.detector_weight`` * detector.
+- detector: GIoU (torchvision) + L1 on normalised boxes (``box_detector``); L1 on
+  the expected edges plus the Jensen-Shannon divergence of each edge distribution to
+  a Gaussian about the true edge (``edge_detector``);
+- keypoints: DSNT-style, the L1 error of the heatmaps' expected coordinates plus the
+  Jensen-Shannon divergence of each softmax heatmap to a Gaussian about the keypoint;
+- the joint loss of a training batch: pose (+ ``loss.keypoint_weight`` * keypoints)
+  + ``loss.detector_weight`` * detector.
 """
 
 from __future__ import annotations
@@ -61,6 +66,99 @@ def detector_loss(
     return giou_weight * giou + l1_weight * F.l1_loss(p, g)
 
 
+def _js_to_gaussian(p: torch.Tensor, target: torch.Tensor, sigma: float) -> torch.Tensor:
+    """Jensen-Shannon divergence ``(B, E)`` of 1-D distributions ``p (B, E, n)`` over
+    the normalised cell centres to Gaussians of std ``sigma`` about ``target (B, E)``."""
+    from satpose.model.edge_detector import cell_centres
+
+    c = cell_centres(p.shape[-1], p.device)
+    g = torch.exp(-((c - target[..., None]) ** 2) / (2.0 * sigma**2))
+    g = g / g.sum(-1, keepdim=True).clamp_min(1e-12)
+    m, eps = 0.5 * (p + g), 1e-12
+    kl_pm = (p * (torch.log(p + eps) - torch.log(m + eps))).sum(-1)
+    kl_gm = (g * (torch.log(g + eps) - torch.log(m + eps))).sum(-1)
+    return 0.5 * (kl_pm + kl_gm)
+
+
+def edge_detector_loss(
+    lx: torch.Tensor,
+    ly: torch.Tensor,
+    box_gt: torch.Tensor,
+    sigma_cells: float = 1.0,
+    l1_weight: float = 4.0,
+) -> torch.Tensor:
+    """The edge detector's loss (:mod:`satpose.model.edge_detector`) on its edge logits
+    ``lx (B, 2, w)``, ``ly (B, 2, h)`` against normalised boxes ``(B, 4)``:
+    ``l1_weight`` x the mean L1 error of the expected edges (normalised) plus the mean
+    Jensen-Shannon divergence of each edge's distribution to a Gaussian of std
+    ``sigma_cells`` cells about the true edge.
+
+    Written here (after Nibali et al.'s DSNT) because no library has it: the L1 term
+    is the sub-cell accuracy, the divergence keeps each distribution one peak and
+    gives a gradient from random weights on.
+    """
+    from satpose.model.edge_detector import edge_probabilities, expected_edges
+
+    g = box_gt.float()
+    px, py = edge_probabilities(lx, ly)
+    l1 = (expected_edges(px, py) - g).abs().mean()
+    js = torch.cat(
+        [
+            _js_to_gaussian(px, g[:, [0, 2]], sigma_cells / px.shape[-1]),
+            _js_to_gaussian(py, g[:, [1, 3]], sigma_cells / py.shape[-1]),
+        ],
+        1,
+    ).mean()
+    return l1_weight * l1 + js
+
+
+def detector_output_loss(out, box_gt: torch.Tensor) -> torch.Tensor:
+    """The detector's loss on its training-mode output: a box ``(B, 4)``
+    (``box_detector``: :func:`detector_loss`) or edge logits ``(lx, ly)``
+    (``edge_detector``: :func:`edge_detector_loss`)."""
+    if isinstance(out, torch.Tensor):
+        return detector_loss(out.float(), box_gt)
+    return edge_detector_loss(*out, box_gt)
+
+
+def _cell_centres(n: int, stride: int, device) -> torch.Tensor:
+    # the same convention as satpose.model.heatmaps.cell_centres
+    return (torch.arange(n, device=device, dtype=torch.float32) + 0.5) * stride - 0.5
+
+
+def keypoint_loss(
+    logits: torch.Tensor, kp: torch.Tensor, valid: torch.Tensor, stride: int, sigma: float
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """DSNT-style loss of keypoint heatmaps ``(B, K, h, w)`` (logits at ``stride`` crop
+    pixels per cell) against keypoints ``kp (B, K, 2)`` in crop pixels, over the
+    ``valid (B, K)`` ones: ``(mean L1 error of the expected coordinates in pixels,
+    mean Jensen-Shannon divergence of softmax(logits) to a Gaussian of std sigma)``.
+
+    Written here (after Nibali et al.'s DSNT) because no library has it: the expected
+    coordinates make the loss sub-pixel and differentiable, and the divergence to a
+    Gaussian keeps the heatmap a single peak; unlike a plain heatmap MSE, a flat
+    output is no resting point, so it learns from random weights.
+    """
+    b, k, h, w = logits.shape
+    p = torch.softmax(logits.float().flatten(2), dim=-1).view(b, k, h, w)
+    xs, ys = _cell_centres(w, stride, logits.device), _cell_centres(h, stride, logits.device)
+    ex = (p.sum(2) * xs).sum(-1)
+    ey = (p.sum(3) * ys).sum(-1)
+    kp = kp.float()
+    l1 = (ex - kp[..., 0]).abs() + (ey - kp[..., 1]).abs()
+    gx = torch.exp(-((xs - kp[..., 0:1]) ** 2) / (2.0 * sigma**2))  # (B, K, w)
+    gy = torch.exp(-((ys - kp[..., 1:2]) ** 2) / (2.0 * sigma**2))  # (B, K, h)
+    g = gy[..., :, None] * gx[..., None, :]
+    g = g / g.sum((-1, -2), keepdim=True).clamp_min(1e-12)
+    m = 0.5 * (p + g)
+    eps = 1e-12
+    kl_pm = (p * (torch.log(p + eps) - torch.log(m + eps))).sum((-1, -2))
+    kl_gm = (g * (torch.log(g + eps) - torch.log(m + eps))).sum((-1, -2))
+    v = valid.float()
+    n = v.sum().clamp_min(1.0)
+    return (l1 * v).sum() / n, (0.5 * (kl_pm + kl_gm) * v).sum() / n
+
+
 def pose_loss(
     pred: Mapping[str, torch.Tensor],
     target: Mapping[str, torch.Tensor],
@@ -84,14 +182,28 @@ def joint_loss(
     box_pred: torch.Tensor,
     target: Mapping[str, torch.Tensor],
     cfg: LossConfig,
+    *,
+    heatmap_stride: int = 4,
+    keypoint_sigma: float = 4.0,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """The training loss of one batch: ``pose + cfg.detector_weight * detector``.
 
-    ``pred`` is the pose network's output, ``box_pred`` the detector's normalised boxes;
-    ``target`` holds ``"t"``, ``"q"`` and ``"det_box"``. Returns the total and the
-    (detached) pose and detector terms.
+    ``pred`` is the pose network's output (``t`` and ``q`` from the transformer head,
+    ``heatmaps`` from the keypoint head: whichever it has), ``box_pred`` the detector's
+    normalised boxes; ``target`` holds ``"t"``, ``"q"``, ``"det_box"`` and, for the
+    keypoint head, ``"kp"`` (crop pixels) and ``"kp_valid"``. The pose term is the
+    transformer's loss plus ``cfg.keypoint_weight`` times the keypoint loss (its L1
+    normalised by half the crop width). Returns the total and the (detached) pose
+    and detector terms.
     """
-    weights = {"t": cfg.t_weight, "q": cfg.q_weight}
-    lp = pose_loss(pred, target, weights, rotation_kind=cfg.rotation, beta=cfg.beta)["total"]
-    ld = detector_loss(box_pred.float(), target["det_box"])
+    lp = torch.zeros((), device=target["det_box"].device)
+    if "t" in pred:
+        weights = {"t": cfg.t_weight, "q": cfg.q_weight}
+        lp = pose_loss(pred, target, weights, rotation_kind=cfg.rotation, beta=cfg.beta)["total"]
+    if "heatmaps" in pred:
+        hm = pred["heatmaps"]
+        half = 0.5 * hm.shape[-1] * heatmap_stride
+        l1, js = keypoint_loss(hm, target["kp"], target["kp_valid"], heatmap_stride, keypoint_sigma)
+        lp = lp + cfg.keypoint_weight * (l1 / half + js)
+    ld = detector_output_loss(box_pred, target["det_box"])
     return lp + cfg.detector_weight * ld, lp.detach(), ld.detach()

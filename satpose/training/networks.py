@@ -138,8 +138,13 @@ class Networks:
         with torch.autocast(device.type, dtype=amp, enabled=amp is not None):
             pred = self.pose_step(batch["crop_image"].to(device, non_blocking=True))
             nbox = self.detector_step(batch["det_image"].to(device, non_blocking=True))
-        target = {k: batch[k].to(device) for k in ("t", "q", "det_box")}
-        return joint_loss(pred, nbox, target, cfg.loss)
+        keys = ("t", "q", "det_box", "kp", "kp_valid")
+        target = {k: batch[k].to(device) for k in keys if k in batch}
+        kcfg = cfg.model.pose.keypoints
+        stride = getattr(self.pose, "heatmap_stride", 4)
+        return joint_loss(
+            pred, nbox, target, cfg.loss, heatmap_stride=stride, keypoint_sigma=kcfg.sigma
+        )
 
     def _optimise(self, loss: torch.Tensor, grad_clip: float, info: DistInfo) -> bool:
         """Backward pass, clipping and optimiser step; False when the gradients were

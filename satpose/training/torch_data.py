@@ -39,9 +39,11 @@ from satpose.geometry import (
     crop_box,
     crop_window,
     detector_input,
+    project_points,
 )
 from satpose.model.detector import boxes_to_normalized
 from satpose.model.pose_param import encode_pose
+from satpose.tango import KEYPOINTS
 
 
 def detector_window(
@@ -82,6 +84,19 @@ def augment_crop(img_u8: np.ndarray, aug: AugmentConfig, rng: np.random.Generato
         x = gaussian_blur(x, aug.blur_sigma)
         x = add_white_noise(x, aug.noise_var, rng)
     return np.clip(x, 0.0, 1.0).astype(np.float32)
+
+
+def keypoint_targets(
+    q: np.ndarray, r: np.ndarray, camera: Camera, crop: CropTransform
+) -> tuple[np.ndarray, np.ndarray]:
+    """The 11 Tango keypoints of pose ``(q, r)`` in crop pixels ``(11, 2)`` float32 and
+    whether each lies inside the crop ``(11,)`` (projected from the pose, so SPEED
+    labels without keypoints get them too, and in-plane rotations stay consistent)."""
+    uv = crop.to_crop(project_points(KEYPOINTS, q, r, camera))
+    ok = np.all(np.isfinite(uv), axis=1)
+    ok &= (uv[:, 0] >= -0.5) & (uv[:, 0] <= crop.out_w - 0.5)
+    ok &= (uv[:, 1] >= -0.5) & (uv[:, 1] <= crop.out_h - 0.5)
+    return np.nan_to_num(uv).astype(np.float32), ok
 
 
 class PoseTrainDataset(Dataset):
@@ -164,6 +179,7 @@ class PoseTrainDataset(Dataset):
         patch = apply_crop(img, crop)
         patch = augment_crop(patch, d.augment, rng) if self.train else to_float(patch)
         t, q = encode_pose(q_lab, r_lab, crop, cam)
+        kp, kp_valid = keypoint_targets(q_lab, r_lab, cam, crop)
         return {
             "det_image": torch.from_numpy(np.ascontiguousarray(det))[None],
             "det_box": torch.from_numpy(np.asarray(det_box, dtype=np.float32)),
@@ -171,5 +187,7 @@ class PoseTrainDataset(Dataset):
             "t": torch.from_numpy(t[0].astype(np.float32)),
             "q": torch.from_numpy(q[0].astype(np.float32)),
             "crop": torch.from_numpy(crop.as_array()),
+            "kp": torch.from_numpy(kp),
+            "kp_valid": torch.from_numpy(kp_valid),
             "index": torch.tensor(i),
         }

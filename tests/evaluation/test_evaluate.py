@@ -31,6 +31,7 @@ METRICS_KEYS = {
     "speedplus_score",
     "mean_t_rel",
     "median_t_rel",
+    "share_rot_over_90",
     "split",
     "dataset",
 }

@@ -12,7 +12,8 @@ import pytest
 
 from satpose.errors import SatposeError
 from satpose.geometry import Camera
-from satpose.inference.pipeline import Backend, Pipeline, PipelineSettings, decode_crop_pose
+from satpose.inference.decode import decode_transformer
+from satpose.inference.pipeline import Backend, Pipeline, PipelineSettings
 
 CAM = Camera.speed().scaled(960, 600)
 SETTINGS = PipelineSettings((80, 128), (48, 48), 1.25, refine_passes=1, refine_scale=2.0)
@@ -103,7 +104,8 @@ def test_decoding_is_replaceable_and_gets_every_named_output():
 
     def decode(outputs, crops, cameras):
         got.update(outputs=dict(outputs), crops=list(crops), cameras=list(cameras))
-        return decode_crop_pose(outputs, crops, cameras)
+        q, r = decode_transformer(outputs, crops, cameras)
+        return {"q": q, "r": r}
 
     imgs = scene(2)
     small = [im[::2, ::2].copy() for im in imgs]  # a 480x300 image: the camera is scaled

@@ -63,6 +63,14 @@ def test_per_image_table_columns_and_values():
     assert [r0[f"box_est_{c}"] for c in ("x0", "y0", "x1", "y1")] == [5, 0, 15, 10]
 
 
+def test_share_of_flips_counts_attitudes_over_90_deg():
+    f, q_est, r_est, q_gt, r_gt, b_est, b_gt = _example()
+    half_turn = np.array([0.0, 0.0, 0.0, 1.0])  # 180 deg about z from the identity
+    q_flip = np.array([half_turn, q_gt[1], q_est[2]])
+    s = summarize(per_image_table(f, q_flip, r_est, q_gt, r_gt, b_est, b_gt))
+    assert s["share_rot_over_90"] == pytest.approx(1 / 3)
+
+
 def test_per_image_table_without_boxes():
     f, q_est, r_est, q_gt, r_gt, _, _ = _example()
     rows = per_image_table(f, q_est, r_est, q_gt, r_gt)
@@ -83,9 +91,11 @@ def test_summarize_hand_computed():
         "speedplus_score",
         "mean_t_rel",
         "median_t_rel",
+        "share_rot_over_90",
         "split",
         "dataset",
     }
+    assert s["share_rot_over_90"] == 0.0  # 90 deg exactly is no flip
     assert s["n"] == 3 and s["split"] == "synthetic/validation" and s["dataset"] == "speedplus"
     t2 = s["table2"]
     assert t2["mean_iou"] == pytest.approx((1 / 3 + 1 + 0.04) / 3)

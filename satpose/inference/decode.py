@@ -1,0 +1,136 @@
+"""From the pose network's raw outputs to poses, for every method the network has.
+
+- ``transformer``: the paper's dual-channel transformer, the crop-relative ``t`` and
+  allocentric ``q`` decoded with :func:`satpose.model.pose_param.decode_pose`;
+- ``keypoints``: the keypoint heatmaps decoded to sub-pixel keypoints
+  (:func:`satpose.model.heatmaps.decode_heatmaps`), mapped to full-image pixels, and
+  OpenCV's PnP on them (:func:`satpose.geometry.pnp.solve_pnp`, with the camera's
+  distortion);
+- ``fused``: PnP also refined from the transformer's pose, the candidate with the
+  lower reprojection error kept, and the transformer's pose where PnP finds none.
+
+Numpy and OpenCV only, the same code for the PyTorch and the ONNX Runtime backends.
+A network with both heads reports ``fused`` as its pose; every method's pose is kept
+(``poses``) for Table II's one-row-per-method comparison.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from satpose.geometry import Camera, CropTransform
+from satpose.geometry.pnp import solve_pnp
+from satpose.tango import KEYPOINTS
+
+METHODS = ("transformer", "keypoints", "fused")
+
+
+@dataclass(frozen=True)
+class KeypointSettings:
+    """PnP's use of the keypoint head: keypoints with a heatmap confidence below
+    ``min_confidence`` are left out; ``ransac_px`` is the inlier threshold in
+    full-image pixels."""
+
+    min_confidence: float = 0.1
+    ransac_px: float = 8.0
+
+
+def decode_transformer(
+    outputs: Mapping[str, np.ndarray], crops: Sequence[CropTransform], cameras: Sequence[Camera]
+) -> tuple[np.ndarray, np.ndarray]:
+    """The crop-relative ``t`` and allocentric ``q`` outputs
+    (:mod:`satpose.model.pose_param`) to ``q_vbs2tango (N, 4)`` and ``r (N, 3)``."""
+    from satpose.model.pose_param import decode_pose
+
+    t_par = np.asarray(outputs["t"], dtype=np.float64)
+    q_par = np.asarray(outputs["q"], dtype=np.float64)
+    n = len(crops)
+    q, r = np.zeros((n, 4)), np.zeros((n, 3))
+    for i, (c, cam) in enumerate(zip(crops, cameras, strict=True)):
+        qi, ri = decode_pose(t_par[i : i + 1], q_par[i : i + 1], c, cam)
+        q[i], r[i] = qi[0], ri[0]
+    return q, r
+
+
+def heatmap_keypoints(
+    heatmaps: np.ndarray, crops: Sequence[CropTransform]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Keypoints ``(N, K, 2)`` in full-image pixels and confidences ``(N, K)`` from the
+    heatmap logits ``(N, K, h, w)`` (their stride is the crop width over ``w``)."""
+    from satpose.model.heatmaps import decode_heatmaps
+
+    hm = np.asarray(heatmaps, dtype=np.float64)
+    uv = np.zeros((*hm.shape[:2], 2))
+    conf = np.zeros(hm.shape[:2])
+    for i, c in enumerate(crops):
+        kp, conf[i] = decode_heatmaps(hm[i], c.out_w / hm.shape[-1])
+        uv[i] = c.to_full(kp)
+    return uv, conf
+
+
+def decode_outputs(
+    outputs: Mapping[str, np.ndarray],
+    crops: Sequence[CropTransform],
+    cameras: Sequence[Camera],
+    settings: KeypointSettings | None = None,
+) -> dict:
+    """Every method's pose from the pose network's outputs (see the module docstring).
+
+    Returns ``q (N, 4)``, ``r (N, 3)``: the reported pose (``fused`` with both heads,
+    else the one method there is), ``method (N,)``: which method gave each reported
+    pose (``fused`` falls back to ``transformer`` where PnP fails; a keypoint-only
+    network reports ``failed`` and NaN there), ``poses``: ``{method: (q, r)}``, and with
+    the keypoint head ``keypoints (N, 11, 2)`` (full-image pixels),
+    ``keypoint_confidence (N, 11)``, ``reproj_px (N,)`` and ``pnp_ok (N,)``.
+    """
+    ks = settings or KeypointSettings()
+    n = len(crops)
+    poses: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    out: dict = {}
+    if "t" in outputs:
+        poses["transformer"] = decode_transformer(outputs, crops, cameras)
+    if "heatmaps" in outputs:
+        uv, conf = heatmap_keypoints(outputs["heatmaps"], crops)
+        prior = poses.get("transformer")
+        q_k, r_k = np.full((n, 4), np.nan), np.full((n, 3), np.nan)
+        q_f, r_f = q_k.copy(), r_k.copy()
+        reproj, ok_k = np.full(n, np.nan), np.zeros(n, dtype=bool)
+        method = np.full(n, "keypoints" if prior is None else "fused", dtype=object)
+        for i, cam in enumerate(cameras):
+            kw = dict(confidence=conf[i], min_confidence=ks.min_confidence, ransac_px=ks.ransac_px)
+            res = solve_pnp(uv[i], KEYPOINTS, cam, **kw)
+            if res.ok:
+                q_k[i], r_k[i], ok_k[i], reproj[i] = res.q, res.r, True, res.reproj_px
+            if prior is None:
+                method[i] = "keypoints" if res.ok else "failed"
+                continue
+            fused = solve_pnp(uv[i], KEYPOINTS, cam, prior=(prior[0][i], prior[1][i]), **kw)
+            if fused.ok:
+                q_f[i], r_f[i], reproj[i] = fused.q, fused.r, fused.reproj_px
+            else:
+                q_f[i], r_f[i], method[i] = prior[0][i], prior[1][i], "transformer"
+        poses["keypoints"] = (q_k, r_k)
+        if prior is not None:
+            poses["fused"] = (q_f, r_f)
+        out.update(
+            keypoints=uv, keypoint_confidence=conf, reproj_px=reproj, pnp_ok=ok_k, method=method
+        )
+    if not poses:
+        raise ValueError("the pose network gave neither t/q nor heatmaps")
+    name = "fused" if "fused" in poses else next(iter(poses))
+    out.setdefault("method", np.full(n, name, dtype=object))
+    out["q"], out["r"] = poses[name]
+    out["poses"] = poses
+    return out
+
+
+__all__ = [
+    "METHODS",
+    "KeypointSettings",
+    "decode_outputs",
+    "decode_transformer",
+    "heatmap_keypoints",
+]
