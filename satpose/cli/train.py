@@ -37,6 +37,14 @@ def command(
         str | None, typer.Option(help="auto, cpu or cuda (default: the config's).")
     ] = None,
     progress: Annotated[bool, typer.Option("--progress/--no-progress")] = True,
+    skip_bad_images: Annotated[
+        bool,
+        typer.Option(
+            "--skip-bad-images",
+            help="Leave out images that cannot be used (missing, damaged, truncated, "
+            "of another aspect ratio) instead of stopping; dataset.json lists them.",
+        ),
+    ] = False,
 ) -> None:
     """Train on DATA into the run folder OUT (config.yaml, dataset.json, weights as
     safetensors, checkpoints/last.ckpt, history.csv, tb/). Multi-GPU: launch with
@@ -51,7 +59,14 @@ def command(
     cfg = resolve_config(preset, config, overrides)
     configure_process(cfg)
     res = train(
-        data, out, cfg, minutes=minutes, resume=resume, overwrite=overwrite, progress=progress
+        data,
+        out,
+        cfg,
+        minutes=minutes,
+        resume=resume,
+        overwrite=overwrite,
+        progress=progress,
+        skip_bad_images=skip_bad_images,
     )
     state = "finished" if res.finished else f"stopped ({res.stopped_by}); rerun to resume"
     typer.echo(

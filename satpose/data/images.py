@@ -24,13 +24,35 @@ def is_image_file(path: Path) -> bool:
     return path.suffix.lower() in IMAGE_SUFFIXES
 
 
+class ImageReadError(SatposeError):
+    """An image file that cannot be used: missing, not an image, damaged or truncated."""
+
+    def __init__(self, path: str | Path, reason: str) -> None:
+        super().__init__(f"{path}: cannot read image ({reason})")
+        self.path, self.reason = str(path), reason
+
+
 def read_gray(path: Path) -> np.ndarray:
-    """An 8-bit grayscale image; SatposeError naming the file when it cannot be read."""
+    """An 8-bit grayscale image; :class:`ImageReadError` naming the file when it is
+    missing, not an image, or a PNG / JPEG without its end marker (truncated: libjpeg
+    would decode it, grey below the cut, with only a warning)."""
     import cv2
 
+    try:
+        header = read_image_header(path)
+    except FileNotFoundError:
+        raise ImageReadError(path, "missing") from None
+    except IsADirectoryError:
+        raise ImageReadError(path, "a folder, not an image") from None
+    except OSError as e:
+        raise ImageReadError(path, e.strerror or str(e)) from None
+    except ValueError as e:
+        raise ImageReadError(path, str(e)) from None
+    if header is not None and not header.complete:
+        raise ImageReadError(path, f"truncated {header.format.upper()}: no end marker")
     img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
     if img is None:
-        raise SatposeError(f"{path}: cannot read image (missing or not an image)")
+        raise ImageReadError(path, "not an image, or damaged")
     return img
 
 
@@ -122,6 +144,7 @@ def read_image_header(path: str | Path) -> ImageHeader | None:
 __all__ = [
     "IMAGE_SUFFIXES",
     "ImageHeader",
+    "ImageReadError",
     "is_image_file",
     "list_images",
     "read_gray",

@@ -11,14 +11,14 @@ decoding can be limited to a random sample.
 from __future__ import annotations
 
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 
-from satpose.data.images import read_image_header
+from satpose.data.images import ImageHeader, read_image_header
 from satpose.data.label_checks import extra_findings, pose_findings
 from satpose.data.labels import FILENAME_KEY, Q_KEY, Label, label_from_dict
 from satpose.data.layout import Dataset, split_paths, unsafe_filename
@@ -124,6 +124,26 @@ class Report:
 # --- image files -------------------------------------------------------------------
 
 
+def _header_problem(path: str | Path) -> tuple[ImageHeader | None, Problem | None]:
+    """The PNG / JPEG header of an image (None for other formats), or the one problem
+    that makes it unusable: missing, unreadable, damaged header, truncated."""
+    shown = str(path)
+    try:
+        header = read_image_header(path)
+    except FileNotFoundError:
+        return None, Problem(shown, "image is missing", "missing_image")
+    except IsADirectoryError:
+        return None, Problem(shown, "is a folder, not an image", "unreadable_image")
+    except OSError as e:
+        return None, Problem(shown, f"image is unreadable ({e.strerror})", "unreadable_image")
+    except ValueError as e:
+        return None, Problem(shown, str(e), "unreadable_image")
+    if header is not None and not header.complete:
+        reason = f"truncated {header.format.upper()} (no end marker)"
+        return header, Problem(shown, reason, "truncated_image")
+    return header, None
+
+
 def _image_problems(
     path: str | Path, camera: Camera, *, decode: bool, imread: Callable
 ) -> tuple[list[Problem], bool, bool]:
@@ -133,23 +153,9 @@ def _image_problems(
     (decoding a truncated file would only repeat it).
     """
     shown = str(path)
-    try:
-        header = read_image_header(path)
-    except FileNotFoundError:
-        return [Problem(shown, "image is missing", "missing_image")], False, False
-    except IsADirectoryError:
-        return [Problem(shown, "is a folder, not an image", "unreadable_image")], False, False
-    except OSError as e:
-        return (
-            [Problem(shown, f"image is unreadable ({e.strerror})", "unreadable_image")],
-            False,
-            False,
-        )
-    except ValueError as e:
-        return [Problem(shown, str(e), "unreadable_image")], False, False
-    if header is not None and not header.complete:
-        reason = f"truncated {header.format.upper()} (no end marker)"
-        return [Problem(shown, reason, "truncated_image")], True, False
+    header, problem = _header_problem(path)
+    if problem is not None:
+        return [problem], problem.kind == "truncated_image", False
     if header is not None:
         size, channels, depth = (header.width, header.height), header.channels, header.bit_depth
     elif not decode:
@@ -173,6 +179,53 @@ def _image_problems(
         reason = f"image has {channels} channel(s) of {depth} bits; expected 8-bit grayscale"
         out.append(Problem(shown, reason, "image_channels"))
     return out, header is not None, decode
+
+
+def same_aspect(size: tuple[int, int], camera: Camera, tol: float = 0.01) -> bool:
+    """Whether an image of ``size`` (width, height) has the camera's aspect ratio
+    (within ``tol``, relative): the camera scales to such an image
+    (:meth:`Camera.scaled`), to any other it would be stretched."""
+    w, h = size
+    if w <= 0 or h <= 0:
+        return False
+    return abs((w / h) / (camera.width / camera.height) - 1.0) <= tol
+
+
+def usable_image_problem(path: str | Path, camera: Camera) -> Problem | None:
+    """What makes one image unusable for training, evaluation or prediction, or None:
+    missing, not an image, damaged, truncated (PNG / JPEG: from the header and the end
+    marker, without decoding; other formats are decoded), or not of the camera's aspect
+    ratio. Colour and 16-bit images are usable (they are read as 8-bit gray)."""
+    header, problem = _header_problem(path)
+    if problem is not None:
+        return problem
+    if header is not None:
+        size = (header.width, header.height)
+    else:
+        img = _imread(path)
+        if img is None:
+            return Problem(str(path), "image cannot be decoded", "unreadable_image")
+        size = (int(img.shape[1]), int(img.shape[0]))
+    if not same_aspect(size, camera):
+        reason = (
+            f"image is {size[0]}x{size[1]}, not of the camera's aspect ratio "
+            f"({camera.width}x{camera.height})"
+        )
+        return Problem(str(path), reason, "image_size")
+    return None
+
+
+def check_images(paths: Iterable[str | Path], camera: Camera) -> list[Problem]:
+    """:func:`usable_image_problem` of every image (15,000 in about 2 s: headers only)."""
+    return [p for p in (usable_image_problem(x, camera) for x in paths) if p is not None]
+
+
+def describe_problems(problems: Sequence[Problem], limit: int = 20) -> str:
+    """One line per problem (at most ``limit``, then how many more)."""
+    lines = [f"  {p}" for p in problems[:limit]]
+    if len(problems) > limit:
+        lines.append(f"  ... and {len(problems) - limit} more")
+    return "\n".join(lines)
 
 
 def _imread(path: str | Path):
@@ -300,5 +353,9 @@ __all__ = [
     "KINDS",
     "Problem",
     "Report",
+    "check_images",
+    "describe_problems",
+    "same_aspect",
+    "usable_image_problem",
     "validate_dataset",
 ]

@@ -33,6 +33,7 @@ from satpose.data.layout import CAMERA_FILE, split_paths
 from satpose.errors import SatposeError
 from satpose.fileio import atomic_write_bytes, atomic_write_text
 from satpose.geometry import Camera, project_points
+from satpose.locks import entries, locked_dataset
 from satpose.render.scene import LIGHTBOX, SYNTHETIC, Look, image_rng, sample_pose, sample_scene
 from satpose.tango import KEYPOINTS
 
@@ -303,7 +304,7 @@ def _prepare(root: Path, manifest: dict, overwrite: bool) -> None:
     state = root / STATE_DIR / MANIFEST
     if root.exists() and not root.is_dir():
         raise SatposeError(f"{root}: exists and is not a directory")
-    if root.is_dir() and any(root.iterdir()):
+    if root.is_dir() and entries(root):
         same = state.is_file() and _read_manifest(state) == manifest
         if not same and not overwrite:
             if state.is_file():
@@ -321,6 +322,7 @@ def _prepare(root: Path, manifest: dict, overwrite: bool) -> None:
     atomic_write_text(state, json.dumps(manifest, indent=1) + "\n")
 
 
+@locked_dataset
 def render_dataset(
     out: Path,
     *,

@@ -35,6 +35,7 @@ def train(
     resume: bool = True,
     overwrite: bool = False,
     progress: bool = True,
+    skip_bad_images: bool = False,
 ) -> TrainResult:
     """Train the detector and the pose network on dataset ``data`` into ``out``.
 
@@ -43,7 +44,8 @@ def train(
     a checkpoint; ``resume=True`` continues it later). Raises
     :class:`~satpose.errors.SatposeError` for bad input and :class:`TrainingDiverged`
     (a SatposeError) when the run produced no finite validation score or too many
-    non-finite batches.
+    non-finite batches. Every image is checked before the first step: bad ones are
+    one SatposeError listing them, or are left out with ``skip_bad_images``.
     """
     result = train_run(
         Path(data),
@@ -53,6 +55,7 @@ def train(
         resume=resume,
         overwrite=overwrite,
         progress=progress,
+        skip_bad_images=skip_bad_images,
     )
     if not math.isfinite(result.best_score):
         raise TrainingDiverged(f"{out}: training produced no finite validation SPEED score")

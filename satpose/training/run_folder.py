@@ -28,6 +28,7 @@ import numpy as np
 from satpose.config import TrainConfig, load_config
 from satpose.errors import SatposeError
 from satpose.fileio import atomic_write_text
+from satpose.locks import entries
 from satpose.training import checkpoint as ckpt
 
 CKPT_NAME = "checkpoints/last.ckpt"
@@ -73,7 +74,7 @@ def prepare_run_dir(out: Path, cfg: TrainConfig, *, resume: bool, overwrite: boo
     out = Path(out)
     last = out / CKPT_NAME
     cfg_file = out / "config.yaml"
-    if not out.exists() or not any(out.iterdir()):
+    if not out.exists() or not entries(out):
         return False
     if not cfg_file.is_file():
         raise SatposeError(f"{out}: folder exists and is not a satpose run (use another --out)")

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +12,7 @@ from satpose.data.images import list_images, read_gray
 from satpose.data.labels import Label
 from satpose.data.layout import Dataset, Split
 from satpose.data.preprocess import HistogramMatcher
+from satpose.data.validate import Problem, check_images, describe_problems
 from satpose.errors import SatposeError
 
 
@@ -26,6 +27,7 @@ class TrainSplits:
     val_split: Split
     train_name: str
     val_name: str
+    skipped: tuple[Problem, ...] = ()  # bad images left out (skip_bad_images)
 
 
 def _validation_name(ds: Dataset) -> str | None:
@@ -65,6 +67,34 @@ def select_splits(ds: Dataset, cfg: TrainConfig) -> TrainSplits:
     if not train or not val:
         raise SatposeError(f"{ds.root}: no labelled images in the training or validation split")
     return TrainSplits(train, val, train_split, val_split, train_split.name, val_name)
+
+
+def check_split_images(ds: Dataset, splits: TrainSplits, *, skip_bad: bool = False) -> TrainSplits:
+    """Check every training and validation image before the first step (headers, end
+    markers, aspect ratio: :func:`satpose.data.validate.check_images`). Bad images are
+    one SatposeError listing them all, or with ``skip_bad`` are left out (listed in
+    ``skipped``)."""
+    paths = {
+        "train": [splits.train_split.image_path(lb) for lb in splits.train],
+        "val": [splits.val_split.image_path(lb) for lb in splits.val],
+    }
+    problems = check_images(list(dict.fromkeys(paths["train"] + paths["val"])), ds.camera)
+    if not problems:
+        return splits
+    n = len(set(paths["train"]) | set(paths["val"]))
+    if not skip_bad:
+        raise SatposeError(
+            f"{ds.root}: {len(problems)} of {n} training / validation images cannot be used:\n"
+            f"{describe_problems(problems)}\n"
+            "fix or remove them (satpose validate lists every problem of the dataset), "
+            "or skip them with --skip-bad-images"
+        )
+    bad = {p.file for p in problems}
+    train = [lb for lb, p in zip(splits.train, paths["train"], strict=True) if str(p) not in bad]
+    val = [lb for lb, p in zip(splits.val, paths["val"], strict=True) if str(p) not in bad]
+    if not train or not val:
+        raise SatposeError(f"{ds.root}: no usable training or validation images left")
+    return replace(splits, train=train, val=val, skipped=tuple(problems))
 
 
 def build_matcher(ds: Dataset, name: str | None, n: int = 64) -> HistogramMatcher | None:

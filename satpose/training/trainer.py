@@ -54,7 +54,7 @@ from satpose.training.run_folder import (
 )
 from satpose.training.runtime import resolve_device, seeded_rng
 from satpose.training.schedule import BudgetFitter
-from satpose.training.splits import build_matcher, select_splits
+from satpose.training.splits import build_matcher, check_split_images, select_splits
 from satpose.training.torch_data import PoseTrainDataset
 
 __all__ = ["Progress", "TrainResult", "Trainer", "TrainingDiverged", "train_run"]
@@ -73,6 +73,7 @@ class Trainer:
         minutes: float | None = None,
         progress: bool = True,
         loss_hook: LossHook | None = None,
+        skip_bad_images: bool = False,
     ) -> None:
         self.t_start = time.monotonic()
         self.data, self.out, self.cfg = Path(data), Path(out), cfg
@@ -84,7 +85,10 @@ class Trainer:
         self.show_progress = progress
         self.loss_hook = loss_hook
         self.ds = Dataset.open(self.data)
-        self.splits = select_splits(self.ds, cfg)
+        # every image checked before the first step: one message listing the bad ones
+        self.splits = check_split_images(
+            self.ds, select_splits(self.ds, cfg), skip_bad=skip_bad_images
+        )
         self.prog = Progress()
         self.writer: Any = None  # TensorBoard SummaryWriter, rank 0 only
         self.fitter: BudgetFitter | None = None
@@ -163,6 +167,10 @@ class Trainer:
             "n_val": len(sp.val),
             "hist_match_target": self.cfg.data.hist_match_target,
         }
+        if sp.skipped:
+            record["skipped_images"] = [{"file": p.file, "reason": p.reason} for p in sp.skipped]
+            n = len(sp.skipped)
+            tqdm.write(f"{self.out}: {n} bad images skipped (dataset.json lists them)")
         images = [sp.train_split.image_path(lb) for lb in sp.train[:64]]
         write_run_records(self.out, self.cfg, record, images, read_gray)
         purge = self.prog.step if resuming else None
@@ -382,15 +390,32 @@ def train_run(
     overwrite: bool = False,
     progress: bool = True,
     loss_hook: LossHook | None = None,
+    skip_bad_images: bool = False,
 ) -> TrainResult:
     """Train detector + pose network on dataset ``data`` into run folder ``out``.
 
     Torch's, NumPy's and Python's global generators are seeded from ``cfg.seed`` for
     the run and given back as they were (:func:`~satpose.training.runtime.seeded_rng`);
     thread counts are the caller's (:func:`~satpose.training.runtime.configure_process`).
-    ``loss_hook(step, loss) -> loss`` (tests only) may replace a batch's loss.
+    ``loss_hook(step, loss) -> loss`` (tests only) may replace a batch's loss. Bad
+    images end the run before its first step, or are left out with ``skip_bad_images``.
+    The run folder is locked meanwhile: a second run into it is refused.
     """
+    from contextlib import nullcontext
+
+    from satpose.locks import folder_lock
+
     with seeded_rng(cfg.seed):
-        trainer = Trainer(data, out, cfg, minutes=minutes, progress=progress, loss_hook=loss_hook)
-        trainer.setup(resume=resume, overwrite=overwrite)
-        return trainer.fit()
+        trainer = Trainer(
+            data,
+            out,
+            cfg,
+            minutes=minutes,
+            progress=progress,
+            loss_hook=loss_hook,
+            skip_bad_images=skip_bad_images,
+        )
+        main = trainer.info.is_main  # only rank 0 writes the run folder
+        with folder_lock(out, "training into", part="train") if main else nullcontext():
+            trainer.setup(resume=resume, overwrite=overwrite)
+            return trainer.fit()
