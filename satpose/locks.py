@@ -155,6 +155,12 @@ def _shards_share(part: str) -> Callable[[str], bool]:
     return lambda other: other.startswith("shard-") and other.rsplit("-", 1)[-1] == n
 
 
+def dataset_lock(out: Path, shard: tuple[int, int] | None = None):  # noqa: ANN201
+    """Hold dataset ``out``'s render lock (shard ``(k, n)``'s part when given)."""
+    part = shard_part(shard)
+    return folder_lock(out, "rendering", part=part, shares_with=_shards_share(part))
+
+
 def locked_dataset(render: F) -> F:
     """Decorate ``render(out, ..., shard=...)``: it holds ``out``'s lock while it runs
     (its shard's part when given), so a second render into the same dataset is
@@ -165,13 +171,21 @@ def locked_dataset(render: F) -> F:
     def wrapper(*args: Any, **kwargs: Any) -> Any:
         bound = sig.bind(*args, **kwargs)
         bound.apply_defaults()
-        out, part = Path(bound.arguments["out"]), shard_part(bound.arguments.get("shard"))
+        out = Path(bound.arguments["out"])
         if out.exists() and not out.is_dir():
             return render(*args, **kwargs)  # the render names the problem itself
-        with folder_lock(out, "rendering", part=part, shares_with=_shards_share(part)):
+        with dataset_lock(out, bound.arguments.get("shard")):
             return render(*args, **kwargs)
 
     return wrapper  # type: ignore[return-value]
 
 
-__all__ = ["LOCK_DIR", "FolderLocked", "entries", "folder_lock", "locked_dataset", "shard_part"]
+__all__ = [
+    "LOCK_DIR",
+    "FolderLocked",
+    "dataset_lock",
+    "entries",
+    "folder_lock",
+    "locked_dataset",
+    "shard_part",
+]

@@ -95,3 +95,21 @@ def tiny_config():
         return apply_overrides(load_preset("quick"), {**TINY_TRAIN, **extra})
 
     return make
+
+
+@pytest.fixture(scope="session")
+def tiny_run(tmp_path_factory, tiny_config):
+    """``(dataset, run folder)``: a one-epoch tiny run on a SPEED+-layout example set at
+    128x80 (synthetic/train 4, synthetic/validation 3, lightbox/test 3)."""
+    pytest.importorskip("torch")
+    pytest.importorskip("timm")
+    from satpose.data.example import write_example_dataset
+    from satpose.training.api import train
+
+    base = tmp_path_factory.mktemp("tiny_run")
+    data = write_example_dataset(
+        base / "ds", layout="speedplus", n_train=4, n_test=3, size=(128, 80)
+    )
+    run = base / "run"
+    train(data, run, tiny_config(**{"optim.epochs": 1}), progress=False)
+    return data, run

@@ -30,16 +30,39 @@ def command(
     ] = False,
     device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
     batch_size: Annotated[int, typer.Option(min=1)] = 16,
+    strict: Annotated[
+        bool,
+        typer.Option("--strict", help="Stop at the first unusable image, writing nothing."),
+    ] = False,
 ) -> None:
     """Predict q (q_vbs2tango) and r (metres) for each image. OUT.csv has the Kelvins
-    2019 layout (filename, q1..q4, r1..r3, no header); OUT.json adds boxes and
-    timings. The camera is scaled to each image's size."""
+    2019 layout (filename, q1..q4, r1..r3, no header); OUT.json adds boxes, timings
+    and the images that failed. The camera is scaled to each image's size.
+
+    An image that is missing, not an image, damaged, truncated or not of the camera's
+    aspect ratio is listed on stderr and in OUT.json's `failed` list, and the others
+    are predicted. Exit code: 0 every image predicted, 1 some failed, 2 none usable or
+    bad arguments (and with --strict, the first unusable image)."""
     from satpose.geometry import Camera
     from satpose.inference.predict import predict_files
 
     # an export folder runs on onnxruntime + numpy + OpenCV, without importing torch
     cam = Camera.from_name(camera) if camera is not None else None
-    n, written = predict_files(
-        run, images, out, camera=cam, hist_match=hist_match, device=device, batch_size=batch_size
+    res = predict_files(
+        run,
+        images,
+        out,
+        camera=cam,
+        hist_match=hist_match,
+        device=device,
+        batch_size=batch_size,
+        strict=strict,
     )
-    typer.echo(f"{n} images: wrote {written[0]} and {written[1]}")
+    for f in res.failed:
+        typer.echo(f"failed: {f}", err=True)
+    csv_file, json_file = res.written
+    n, k = len(res.predictions), len(res.failed)
+    failed = f"; {k} failed (listed in {json_file.name})" if k else ""
+    typer.echo(f"{n} images: wrote {csv_file} and {json_file}{failed}")
+    if k:
+        raise typer.Exit(1)

@@ -220,8 +220,9 @@ def check_images(paths: Iterable[str | Path], camera: Camera) -> list[Problem]:
     return [p for p in (usable_image_problem(x, camera) for x in paths) if p is not None]
 
 
-def describe_problems(problems: Sequence[Problem], limit: int = 20) -> str:
-    """One line per problem (at most ``limit``, then how many more)."""
+def describe_problems(problems: Sequence[object], limit: int = 20) -> str:
+    """One indented line per problem, ``file: reason`` (at most ``limit``, then how
+    many more)."""
     lines = [f"  {p}" for p in problems[:limit]]
     if len(problems) > limit:
         lines.append(f"  ... and {len(problems) - limit} more")

@@ -1,6 +1,11 @@
 """The predictor over image files, for a run folder (PyTorch) or an export folder (ONNX
 Runtime, no torch): list the images, read them, run the one pipeline
 (:mod:`satpose.inference.pipeline`) batch by batch, write ``OUT.csv`` and ``OUT.json``.
+
+One bad file costs one prediction, not all of them: an image that is missing, not an
+image, damaged, truncated or not of the camera's aspect ratio is a :class:`Failure`
+(listed in ``OUT.json`` with its reason) and every other image is predicted; ``strict``
+stops at the first one instead.
 """
 
 from __future__ import annotations
@@ -12,13 +17,16 @@ from pathlib import Path
 
 import numpy as np
 
-from satpose.data.images import list_images, read_gray
+from satpose.data.images import ImageReadError, list_images, read_gray
+from satpose.data.validate import check_images, describe_problems
 from satpose.errors import SatposeError
 from satpose.fileio import read_json
 from satpose.geometry import Camera
 from satpose.inference.pipeline import Pipeline
 
 __all__ = [
+    "Failure",
+    "PredictRun",
     "Prediction",
     "Predictor",
     "list_images",
@@ -38,6 +46,27 @@ class Prediction:
     box: np.ndarray
     timings: dict[str, float] = field(default_factory=dict)
     filename: str = ""
+
+
+@dataclass(frozen=True)
+class Failure:
+    """An image that gave no prediction: its file name, its path and why."""
+
+    filename: str
+    path: str
+    reason: str
+
+    def __str__(self) -> str:
+        return f"{self.path}: {self.reason}"
+
+
+@dataclass
+class PredictRun:
+    """What :func:`predict_files` did: the predictions, the failures, the files written."""
+
+    predictions: list[Prediction]
+    failed: list[Failure]
+    written: list[Path]
 
 
 def train_matcher(folder: Path):
@@ -129,20 +158,46 @@ class Predictor:
         return out
 
     def predict_files(
-        self, paths: Sequence[Path], batch_size: int = 16, progress: bool = True
+        self,
+        paths: Sequence[Path],
+        batch_size: int = 16,
+        progress: bool = True,
+        *,
+        failed: list[Failure] | None = None,
     ) -> list[Prediction]:
-        """:meth:`predict` on image files, read ``batch_size`` at a time."""
+        """:meth:`predict` on image files, read ``batch_size`` at a time.
+
+        Every file's header is checked first (:func:`satpose.data.validate.check_images`).
+        With a ``failed`` list, unusable images are appended to it and the others
+        predicted; without one, the first unusable image is a SatposeError."""
         from tqdm.auto import tqdm
 
+        paths = [Path(p) for p in paths]
+        bad: dict[str, str] = {}
+        for problem in check_images(paths, self.camera):
+            if failed is None:
+                raise SatposeError(str(problem))
+            bad[problem.file] = problem.reason
         name = self.pipeline.backend.name
         results: list[Prediction] = []
         for s in tqdm(
             range(0, len(paths), batch_size), desc=f"predict ({name})", disable=not progress
         ):
-            chunk = paths[s : s + batch_size]
-            preds = self.predict([read_gray(p) for p in chunk], batch_size=batch_size)
-            for p, r in zip(chunk, preds, strict=True):
-                r.filename = Path(p).name
+            imgs, kept = [], []
+            for p in paths[s : s + batch_size]:
+                reason = bad.get(str(p))
+                if reason is None:
+                    try:
+                        imgs.append(read_gray(p))
+                        kept.append(p)
+                        continue
+                    except ImageReadError as e:  # decodes badly despite a sound header
+                        if failed is None:
+                            raise
+                        reason = e.reason
+                failed.append(Failure(p.name, str(p), reason))  # type: ignore[union-attr]
+            for p, r in zip(kept, self.predict(imgs, batch_size=batch_size), strict=True):
+                r.filename = p.name
                 results.append(r)
         return results
 
@@ -158,21 +213,38 @@ def predict_files(
     batch_size: int = 16,
     threads: int | None = None,
     progress: bool = True,
-) -> tuple[int, list[Path]]:
+    strict: bool = False,
+) -> PredictRun:
     """``satpose predict MODEL IMAGES... --out OUT`` for a run or an export folder:
-    writes OUT.csv (Kelvins 2019 layout) and OUT.json (boxes, timings); returns
-    (count, written files)."""
+    writes OUT.csv (Kelvins 2019 layout) and OUT.json (boxes, timings, failed images).
+
+    Unusable images are listed in ``failed`` and the rest predicted (``strict``: the
+    first one is a SatposeError); when no image at all is usable, a SatposeError
+    lists them and nothing is written."""
     pred = Predictor.load(
         Path(model), device=device, camera=camera, hist_match=hist_match, threads=threads
     )
-    results = pred.predict_files(list_images(images), batch_size=batch_size, progress=progress)
-    return len(results), write_predictions(out, results, pred.camera)
+    paths = list_images(images)
+    failed: list[Failure] | None = None if strict else []
+    results = pred.predict_files(paths, batch_size=batch_size, progress=progress, failed=failed)
+    failed = failed or []
+    if not results:
+        raise SatposeError(
+            f"none of the {len(paths)} images can be used:\n{describe_problems(failed)}"
+        )
+    return PredictRun(results, failed, write_predictions(out, results, pred.camera, failed))
 
 
-def write_predictions(out: Path, predictions: Sequence[Prediction], camera: Camera) -> list[Path]:
+def write_predictions(
+    out: Path,
+    predictions: Sequence[Prediction],
+    camera: Camera,
+    failed: Sequence[Failure] = (),
+) -> list[Path]:
     """``OUT.csv`` in the Kelvins 2019 layout (``filename, q1..q4, r1..r3``, no header)
-    and ``OUT.json`` with boxes and timings. ``out`` may be given with or without a
-    ``.csv`` / ``.json`` suffix. Both are written atomically."""
+    and ``OUT.json`` with boxes, timings and the ``failed`` images (file name, path,
+    reason). ``out`` may be given with or without a ``.csv`` / ``.json`` suffix. Both
+    are written atomically."""
     from satpose.data.submission import SubmissionRow, write_submission
     from satpose.fileio import atomic_write_text
 
@@ -193,6 +265,7 @@ def write_predictions(out: Path, predictions: Sequence[Prediction], camera: Came
             }
             for p in predictions
         ],
+        "failed": [{"filename": f.filename, "path": f.path, "reason": f.reason} for f in failed],
     }
     atomic_write_text(json_path, json.dumps(doc, indent=2) + "\n")
     return [csv_path, json_path]
