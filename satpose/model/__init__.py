@@ -13,6 +13,7 @@ def _register_builtin() -> None:
     # importing the modules runs their @register_model decorators
     import satpose.model.detector  # noqa: F401
     import satpose.model.dual_transformer  # noqa: F401
+    import satpose.model.edge_detector  # noqa: F401
 
 
 registry.on_first_lookup(_register_builtin)

@@ -48,6 +48,8 @@ class BoxDetector(nn.Module):
         super().__init__()
         import timm
 
+        if len(cfg.levels) != 2:
+            raise ValueError(f"box_detector fuses two levels (finer, coarser), got {cfg.levels}")
         self.cfg = cfg
         self.backbone = timm.create_model(
             cfg.backbone,

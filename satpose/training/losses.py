@@ -190,11 +190,11 @@ def joint_loss(
 
     ``pred`` is the pose network's output (``t`` and ``q`` from the transformer head,
     ``heatmaps`` from the keypoint head: whichever it has), ``box_pred`` the detector's
-    normalised boxes; ``target`` holds ``"t"``, ``"q"``, ``"det_box"`` and, for the
-    keypoint head, ``"kp"`` (crop pixels) and ``"kp_valid"``. The pose term is the
-    transformer's loss plus ``cfg.keypoint_weight`` times the keypoint loss (its L1
-    normalised by half the crop width). Returns the total and the (detached) pose
-    and detector terms.
+    training-mode output (:func:`detector_output_loss`); ``target`` holds ``"t"``,
+    ``"q"``, ``"det_box"`` and, for the keypoint head, ``"kp"`` (crop pixels) and
+    ``"kp_valid"``. The pose term is the transformer's loss plus
+    ``cfg.keypoint_weight`` times the keypoint loss (its L1 normalised by half the crop
+    width). Returns the total and the (detached) pose and detector terms.
     """
     lp = torch.zeros((), device=target["det_box"].device)
     if "t" in pred:

@@ -211,7 +211,11 @@ def test_importing_the_package_and_registry_loads_no_model() -> None:
         "print(r.list_models()); print('torch' in sys.modules)"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.split("\n")[:3] == ["[]", "['dual_transformer', 'box_detector']", "True"]
+    assert out.stdout.split("\n")[:3] == [
+        "[]",
+        "['dual_transformer', 'box_detector', 'edge_detector']",
+        "True",
+    ]
 
 
 def test_a_failing_registration_step_is_retried() -> None:
