@@ -20,6 +20,7 @@ from satpose.data.labels import read_labels, write_labels
 from satpose.data.layout import Dataset
 from satpose.errors import SatposeError
 from satpose.geometry import Camera, project_points, quat_from_axis_angle
+from satpose.locks import LOCK_DIR
 from satpose.tango import KEYPOINTS
 
 SMALL = (160, 100)
@@ -45,7 +46,9 @@ def distorted_renderer():
 
 
 def _all_files(root: Path) -> dict[str, bytes]:
-    return {p.relative_to(root).as_posix(): p.read_bytes() for p in root.rglob("*") if p.is_file()}
+    """Every file of a dataset, less the (empty) lock files of the renders that wrote it."""
+    files = (p for p in root.rglob("*") if p.is_file() and LOCK_DIR not in p.parts)
+    return {p.relative_to(root).as_posix(): p.read_bytes() for p in files}
 
 
 # -- the model --------------------------------------------------------------------------
