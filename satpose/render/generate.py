@@ -39,7 +39,9 @@ from satpose.tango import KEYPOINTS
 
 STATE_DIR = ".render"
 MANIFEST = "manifest.json"
-FORMAT_VERSION = 1
+#: 2: the faster renderer (texture noise, windowed camera effects, table-drawn
+#: sensor noise, 1-bit mask PNGs) draws other pixels than version 1 for a seed.
+FORMAT_VERSION = 2
 JPEG_QUALITY = 95
 
 
@@ -170,6 +172,15 @@ def _part_path(root: Path, job: Job) -> Path:
     return root / STATE_DIR / "parts" / job.split / (PurePosixPath(job.filename).stem + ".json")
 
 
+def _mask_box(layers) -> list[float] | None:
+    """:func:`mask_bbox` of the full mask, from the spacecraft's window alone."""
+    box = mask_bbox(layers.window_mask) if layers.window is not None else None
+    if box is None:
+        return None
+    x0, y0 = layers.window[:2]
+    return [box[0] + x0, box[1] + y0, box[2] + x0, box[3] + y0]
+
+
 def _render_job(renderer, plan: Plan, job: Job) -> Label:
     """Render one job and write its image, mask and part; return its label."""
     import cv2
@@ -186,12 +197,13 @@ def _render_job(renderer, plan: Plan, job: Job) -> Label:
     layers = renderer.layers(q, r, scene)
     from satpose.render.camera_effects import apply_camera_effects
 
-    image = apply_camera_effects(layers, scene, camera)
+    image = apply_camera_effects(layers, scene, camera, renderer.work)
     paths = split_paths(plan.root, plan.layout, job.split)
     stem = PurePosixPath(job.filename).stem
     mask_file = paths.mask_dir / f"{stem}.png"
     ok, jpg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
-    ok2, png = cv2.imencode(".png", layers.mask)
+    # 1-bit PNG: decodes to the same 0 / 255 image, a fraction of the size and time
+    ok2, png = cv2.imencode(".png", layers.mask, [cv2.IMWRITE_PNG_BILEVEL, 1])
     if not (ok and ok2):
         raise SatposeError(f"{paths.image_dir / job.filename}: could not encode the image")
     atomic_write_bytes(paths.image_dir / job.filename, jpg.tobytes())
@@ -199,7 +211,7 @@ def _render_job(renderer, plan: Plan, job: Job) -> Label:
 
     uv = project_points(KEYPOINTS, q, r, camera)
     visible = keypoint_visibility(layers, q, r, camera)
-    box = mask_bbox(layers.mask)  # None when the spacecraft is wholly out of frame
+    box = _mask_box(layers)  # None when the spacecraft is wholly out of frame
     label = Label(
         job.filename,
         np.asarray(q, dtype=np.float64),
@@ -221,9 +233,18 @@ def _render_job(renderer, plan: Plan, job: Job) -> Label:
 _WORKER: dict = {}
 
 
-def _worker_init(plan: Plan) -> None:
+def _worker_init(plan: Plan, threads: int) -> None:
+    """Start one worker process of the pool: ``threads`` rasteriser and OpenCV
+    threads (the workers share the cores; Mesa's llvmpipe would otherwise start one
+    thread per core in every worker), then its renderer."""
+    import os
+
+    import cv2
+
     from satpose.render.renderer import Renderer
 
+    os.environ.setdefault("LP_NUM_THREADS", str(threads))  # read when the context is made
+    cv2.setNumThreads(threads)
     _WORKER["plan"] = plan
     _WORKER["renderer"] = Renderer(plan.camera)
 
@@ -307,6 +328,13 @@ def _prepare(root: Path, manifest: dict, overwrite: bool) -> None:
     if root.is_dir() and entries(root):
         same = state.is_file() and _read_manifest(state) == manifest
         if not same and not overwrite:
+            old = _read_manifest(state) if state.is_file() else None
+            if old is not None and old.get("format") != manifest["format"]:
+                raise SatposeError(
+                    f"{root}: holds a render by an older renderer (format {old.get('format')}, "
+                    f"now {manifest['format']}: other pixels for the same seed); render into "
+                    "a new folder, or pass --overwrite to render everything again"
+                )
             if state.is_file():
                 raise SatposeError(
                     f"{root}: holds a render with other parameters ({state}); "
@@ -391,9 +419,11 @@ def render_dataset(
                 renderer.release()
         else:
             import multiprocessing as mp
+            import os
 
             ctx = mp.get_context("spawn")  # each worker makes its own OpenGL context
-            with ctx.Pool(workers, initializer=_worker_init, initargs=(plan,)) as pool:
+            threads = max(1, (os.cpu_count() or 1) // workers)
+            with ctx.Pool(workers, initializer=_worker_init, initargs=(plan, threads)) as pool:
                 for _ in pool.imap_unordered(_worker_run, todo, chunksize=1):
                     bar.update()
         bar.close()

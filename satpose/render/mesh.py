@@ -51,6 +51,18 @@ class Mesh:
     def n_triangles(self) -> int:
         return len(self.vertices) // 3
 
+    def oriented(self) -> Mesh:
+        """The same mesh with every triangle wound counter-clockwise about its normal
+        (seen from the side the normal points to), so back faces can be culled."""
+        v = self.vertices.reshape(-1, 3, 3).copy()
+        a = (self.vertices if self.anchors is None else self.anchors).reshape(-1, 3, 3).copy()
+        n = self.normals.reshape(-1, 3, 3)[:, 0]
+        flip = np.einsum("ij,ij->i", np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]), n) < 0
+        v[flip, 1], v[flip, 2] = v[flip, 2].copy(), v[flip, 1].copy()
+        a[flip, 1], a[flip, 2] = a[flip, 2].copy(), a[flip, 1].copy()
+        anchors = None if self.anchors is None else a.reshape(-1, 3)
+        return Mesh(v.reshape(-1, 3), self.normals, self.materials, anchors)
+
     def interleaved(self) -> np.ndarray:
         """(T*3, 10) float32 rows ``x y z nx ny nz material ax ay az`` for a vertex buffer."""
         anchors = self.vertices if self.anchors is None else self.anchors

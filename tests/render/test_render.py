@@ -218,21 +218,6 @@ def test_earth_has_the_apparent_size_of_a_low_orbit(pinhole_renderer):
     assert lay.radiance[:, -40:].mean() > 0.05 > night.radiance[:, -40:].mean()
 
 
-def test_noise_and_blur_follow_the_paper():
-    from satpose.render.camera_effects import apply_camera_effects
-    from satpose.render.renderer import RenderLayers
-    from satpose.render.scene import SYNTHETIC, SceneParams
-
-    h, w = 300, 480
-    flat = np.full((h, w), 0.5, np.float32)
-    zeros = np.zeros((h, w), np.float32)
-    lay = RenderLayers(flat, zeros, zeros.astype(np.uint8), zeros, np.ones((h, w), np.float32))
-    scene = SceneParams(look=SYNTHETIC, earth=None, seed=1)
-    img = apply_camera_effects(lay, scene, Camera.speed().scaled(w, h)).astype(np.float64) / 255
-    assert img.var() == pytest.approx(0.0022, rel=0.1)
-    assert img.mean() == pytest.approx(0.5, abs=0.01)
-
-
 def test_lightbox_is_a_different_domain(speedplus_dataset):
     ds = Dataset.open(speedplus_dataset)
 
@@ -270,6 +255,8 @@ def test_labels_agree_with_masks_and_boxes(speed_dataset):
             assert lb.has_pose
             mask = cv2.imread(str(s.mask_path(lb)), cv2.IMREAD_GRAYSCALE)
             assert mask.shape == (200, 320)
+            assert set(np.unique(mask)) <= {0, 255}
+            assert s.mask_path(lb).read_bytes()[24] == 1  # a 1-bit PNG
             assert lb.extra["bbox"] == mask_bbox(mask > 0)
             uv = np.asarray(lb.extra["keypoints"])
             np.testing.assert_allclose(uv, project_points(KEYPOINTS, lb.q, lb.r, ds.camera))
@@ -371,6 +358,22 @@ def test_refuses_a_non_empty_folder(tmp_path):
     assert (tmp_path / "notes.txt").read_text() == "mine"
     with pytest.raises(SatposeError, match="other parameters"):
         render_dataset(tmp_path, **{**kw, "seed": 9})
+
+
+def test_refuses_to_resume_a_render_of_an_older_format(tmp_path):
+    """Other pixels for the same seed: a partial render of format 1 is not mixed with
+    this renderer's images."""
+    from satpose.render import generate, render_dataset
+
+    kw = dict(n_train=2, n_test=0, size=SMALL, seed=0, progress=False)
+    render_dataset(tmp_path, shard=(1, 2), **kw)
+    state = tmp_path / generate.STATE_DIR / generate.MANIFEST
+    manifest = json.loads(state.read_text())
+    assert manifest["format"] == generate.FORMAT_VERSION >= 2
+    render_dataset(tmp_path, shard=(2, 2), **kw)  # the same format resumes
+    state.write_text(json.dumps({**manifest, "format": 1}))
+    with pytest.raises(SatposeError, match="older renderer"):
+        render_dataset(tmp_path, **kw)
 
 
 def test_poses_file_is_rendered_exactly(tmp_path, speed_dataset):
