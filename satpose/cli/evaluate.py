@@ -30,11 +30,23 @@ def command(
     ] = None,
     device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
     batch_size: Annotated[int, typer.Option(min=1)] = 16,
+    strict: Annotated[
+        bool,
+        typer.Option("--strict", help="Stop before the first step if any image is unusable."),
+    ] = False,
 ) -> None:
     """Run detector + crop + pose on a split of DATA, print Table II with the SPEED 2019
-    and SPEED+ scores, and write per_image.csv and metrics.json."""
+    and SPEED+ scores, and write per_image.csv and metrics.json.
+
+    Every image is checked first. An unusable one (missing, not an image, damaged,
+    truncated, another aspect ratio) is listed on stderr and in metrics.json's
+    `failed` list and counted as a failure: it has no estimate, so the scores over all
+    images are undefined (`-`); `readable` in metrics.json and the last line give them
+    over the other images. Exit code: 0 every image scored, 1 some failed, 2 none
+    usable or bad arguments (and with --strict, any unusable image)."""
     from satpose.evaluation.evaluate import evaluate_run
     from satpose.metrics import PAPER_TABLE2, format_table2
+    from satpose.metrics.table2 import SCORE_DECIMALS, format_number
 
     res = evaluate_run(
         run,
@@ -45,6 +57,19 @@ def command(
         out=out,
         device=device,
         batch_size=batch_size,
+        strict=strict,
     )
+    for name, why in res.failed.items():
+        typer.echo(f"failed: {name}: {why}", err=True)
     typer.echo(format_table2(res.summary, compare=PAPER_TABLE2))
+    if res.failed:
+        r = res.summary["readable"]
+        typer.echo(
+            f"{len(res.failed)} of {res.summary['n']} images failed and count as missing "
+            f"poses; over the {r['n']} readable images: SPEED score "
+            f"{format_number(r['speed_score'], SCORE_DECIMALS)}, SPEED+ score "
+            f"{format_number(r['speedplus_score'], SCORE_DECIMALS)}"
+        )
     typer.echo(f"wrote {res.out_dir / 'per_image.csv'} and {res.out_dir / 'metrics.json'}")
+    if res.failed:
+        raise typer.Exit(1)

@@ -5,15 +5,22 @@ then the paper's Table II (mean / median IoU, rotation error in degrees,
 translation error in metres), the SPEED 2019 and SPEED+ scores and per-image
 results, in the layouts of :mod:`satpose.metrics` (``per_image.csv``,
 ``metrics.json``).
+
+Every image is checked first (headers, end markers, aspect ratio). An image that
+cannot be used is a failure, never dropped: its row has no estimate (NaN pose, IoU 0),
+so the pose statistics and scores over all images are None (a failure cannot make a
+run look better), ``failed`` lists it with its reason, and ``readable`` holds the
+summary over the other images. ``strict`` stops instead, listing the bad images.
 """
 
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from satpose.data.images import ImageReadError
 from satpose.errors import SatposeError
 from satpose.fileio import atomic_write_text
 
@@ -27,6 +34,7 @@ class EvalResult:
     rows: list[dict[str, Any]]
     out_dir: Path | None
     split: str
+    failed: dict[str, str] = field(default_factory=dict)  # filename -> why it failed
 
 
 def choose_split(ds, split: str | None, domain: str | None) -> str:
@@ -58,11 +66,13 @@ def evaluate_run(
     batch_size: int = 16,
     progress: bool = True,
     write: bool = True,
+    strict: bool = False,
 ) -> EvalResult:
     """Score run ``run`` on a split of dataset ``data``; writes ``per_image.csv`` and
-    ``metrics.json`` under ``out`` (default ``RUN/eval/<split>/``)."""
+    ``metrics.json`` under ``out`` (default ``RUN/eval/<split>/``). Unusable images
+    are failures (see the module docstring); ``strict`` makes them a SatposeError."""
     from satpose.data.layout import Dataset
-    from satpose.evaluation.evaluator import evaluate_labels
+    from satpose.data.validate import check_images, describe_problems
     from satpose.inference.predict import train_matcher
     from satpose.inference.torch_backend import load_run
     from satpose.metrics import write_per_image_csv
@@ -74,20 +84,20 @@ def evaluate_run(
     labels = [lb for lb in sp.labels if lb.has_pose]
     if not labels:
         raise SatposeError(f"{sp.label_file}: no poses to score against")
+    path_of = {str(sp.image_path(lb)): lb.filename for lb in labels}
+    problems = check_images(path_of, ds.camera)  # every image, before the first step
+    if problems and strict:
+        raise SatposeError(
+            f"{sp.label_file}: {len(problems)} of {len(labels)} images cannot be used:\n"
+            f"{describe_problems(problems)}"
+        )
+    failed = {path_of[p.file]: p.reason for p in problems}
     matcher = train_matcher(run) if hist_match else None  # before loading the networks
     pipe, _, _ = load_run(run, device)
-    summary, rows = evaluate_labels(
-        pipe,
-        labels,
-        sp,
-        ds.camera,
-        None,
-        device,
-        matcher,
-        batch_size=batch_size,
-        progress=progress,
-        desc=f"evaluate {name}",
-    )
+    summary, rows = _score(
+        pipe, labels, sp, ds.camera, matcher, failed, path_of, strict=strict, device=device,
+        batch_size=batch_size, progress=progress, desc=f"evaluate {name}",
+    )  # fmt: skip
     summary["split"], summary["dataset"] = name, str(data)
     summary["hist_match"] = bool(hist_match)
     out_dir = None
@@ -95,4 +105,71 @@ def evaluate_run(
         out_dir = Path(out) if out is not None else run / "eval" / name.replace("/", "_")
         write_per_image_csv(out_dir / "per_image.csv", rows)
         atomic_write_text(out_dir / "metrics.json", json.dumps(summary, indent=2) + "\n")
-    return EvalResult(summary, rows, out_dir, name)
+    return EvalResult(summary, rows, out_dir, name, failed)
+
+
+def _score(
+    pipe, labels, split, camera, matcher, failed, path_of, *, strict, device, **kw
+) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """:func:`~satpose.evaluation.evaluator.evaluate_labels` on the usable images; an
+    image that fails to decode despite a sound header joins ``failed`` (and the rest is
+    scored again). Then the failures' rows and the summary over all images."""
+    from satpose.evaluation.evaluator import evaluate_labels
+
+    while True:
+        good = [lb for lb in labels if lb.filename not in failed]
+        if not good:
+            shown = "\n".join(f"  {name}: {why}" for name, why in list(failed.items())[:20])
+            raise SatposeError(f"{split.label_file}: no image can be used:\n{shown}")
+        try:
+            summary, rows = evaluate_labels(pipe, good, split, camera, None, device, matcher, **kw)
+        except ImageReadError as e:
+            if strict or e.path not in path_of:
+                raise
+            failed[path_of[e.path]] = e.reason
+            continue
+        break
+    summary["n_failed"] = len(failed)
+    summary["failed"] = [{"filename": k, "reason": v} for k, v in failed.items()]
+    if failed:
+        summary, rows = _with_failures(summary, rows, labels, failed, camera)
+    return summary, rows
+
+
+def _with_failures(
+    summary: dict[str, Any], rows: list[dict[str, Any]], labels, failed, camera
+) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """Rows without estimates for the failed images, in label order, and the summary
+    over all images; ``readable`` keeps the summary over the usable ones."""
+    import numpy as np
+
+    from satpose.data.boxes import label_box_at
+    from satpose.metrics import per_image_table, summarize
+
+    bad = [lb for lb in labels if lb.filename in failed]
+    n = len(bad)
+    missing = per_image_table(
+        [lb.filename for lb in bad],
+        np.full((n, 4), np.nan),
+        np.full((n, 3), np.nan),
+        np.stack([lb.q for lb in bad]),
+        np.stack([lb.r for lb in bad]),
+        np.full((n, 4), np.nan),
+        np.stack([label_box_at(lb, camera, camera.size) for lb in bad]),
+    )
+    by_name = {r["filename"]: r for r in [*rows, *missing]}
+    all_rows = [by_name[lb.filename] for lb in labels]
+    readable = {k: v for k, v in summary.items() if k not in ("n_failed", "failed")}
+    whole = summarize(all_rows)
+    out = {**summary, **whole}
+    if summary.get("mean_iou_coarse") is not None:
+        # a failure's coarse box is missing too: IoU 0 where the image has a true box
+        with_box = [np.isfinite(r["iou"]) for r in rows], [np.isfinite(r["iou"]) for r in missing]
+        m, k = sum(with_box[0]), sum(with_box[1])
+        out["mean_iou_coarse"] = summary["mean_iou_coarse"] * m / (m + k)
+    if "methods" in summary:
+        # every method's pose is missing on a failed image, and its box is the shared
+        # one: each method's summary over all images is the same as the pipeline's
+        out["methods"] = {name: dict(whole) for name in summary["methods"]}
+    out["readable"] = readable
+    return out, all_rows
