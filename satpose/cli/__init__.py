@@ -10,6 +10,7 @@ import sys
 import typer
 
 from satpose.errors import SatposeError
+from satpose.redact import redact
 
 app = typer.Typer(
     name="satpose",
@@ -55,14 +56,14 @@ _register()
 
 def main() -> None:
     """Entry point: bad input ends in one line on stderr and a non-zero exit, never a
-    traceback (set SATPOSE_DEBUG=1 to see one)."""
+    traceback (set SATPOSE_DEBUG=1 to see one); a URL's password is masked in it."""
     debug = bool(os.environ.get("SATPOSE_DEBUG"))
     try:
         app()
     except SatposeError as e:
         if debug:
             raise
-        typer.secho(f"error: {e}", err=True, fg="red")
+        typer.secho(f"error: {redact(str(e))}", err=True, fg="red")
         sys.exit(2)
     except KeyboardInterrupt:
         typer.secho("interrupted", err=True, fg="red")
@@ -70,13 +71,14 @@ def main() -> None:
     except (OSError, ValueError) as e:
         if debug:
             raise
-        typer.secho(f"error: {e}", err=True, fg="red")
+        typer.secho(f"error: {redact(str(e))}", err=True, fg="red")
         sys.exit(2)
     except Exception as e:  # noqa: BLE001 - last line of defence for the CLI
         if debug:
             raise
         typer.secho(
-            f"error: unexpected {type(e).__name__}: {e} (SATPOSE_DEBUG=1 shows the traceback)",
+            f"error: unexpected {type(e).__name__}: {redact(str(e))} "
+            "(SATPOSE_DEBUG=1 shows the traceback)",
             err=True,
             fg="red",
         )

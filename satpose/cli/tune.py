@@ -21,7 +21,9 @@ def command(
         "--storage",
         help="Where the study lives: sqlite:///FILE (default: OUT/study.db, one process), "
         "journal:FILE (several processes on one machine), or any SQLAlchemy URL such as "
-        "postgresql://user:pass@host/db (many machines). optuna-dashboard reads the same URL.",
+        "postgresql://user@host/db (many machines; the password from PGPASSWORD or "
+        "~/.pgpass, not the URL: a password in it is masked in every message). "
+        "optuna-dashboard reads the same URL.",
     ),
     trials: int = typer.Option(
         None,

@@ -4,7 +4,9 @@ One command for every scale; every worker runs the same one:
 
 - ``sqlite:///RUN/study.db`` (the default, one process),
 - ``journal:PATH`` an Optuna journal file, several processes on one machine,
-- any other SQLAlchemy URL, e.g. ``postgresql://user@host/db``, many machines.
+- any other SQLAlchemy URL, e.g. ``postgresql://user@host/db``, many machines (the
+  password from ``PGPASSWORD`` or a ``~/.pgpass`` file rather than the URL; a password
+  in the URL is masked in every message, ``postgresql://user:***@host/db``).
 
 Running trials send heartbeats; a trial whose worker died (no heartbeat for
 ``grace_period`` seconds) is marked failed and re-queued with the same parameters
@@ -39,6 +41,7 @@ from optuna.storages.journal import JournalFileBackend
 from optuna.trial import FrozenTrial, TrialState
 
 from satpose.errors import SatposeError
+from satpose.redact import mask_url, redact
 from satpose.tune.config import StudyConfig, TuneConfig
 from satpose.tune.objective import ScoreFn
 from satpose.tune.space import suggest
@@ -99,7 +102,9 @@ def _with_installed_driver(url: str) -> str:
 
 
 def open_storage(url: str, cfg: StudyConfig) -> BaseStorage:
-    """The Optuna storage of a URL, with heartbeats and retry of stale trials."""
+    """The Optuna storage of a URL, with heartbeats and retry of stale trials. Errors
+    show the URL with its password masked."""
+    shown = mask_url(url)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
         callback = RetryHeartbeatStaleTrialCallback(max_retry=cfg.max_retry)
@@ -107,11 +112,11 @@ def open_storage(url: str, cfg: StudyConfig) -> BaseStorage:
             path = url.removeprefix("journal:")
             path = path.removeprefix("//") if path.startswith("///") else path
             if not path:
-                raise SatposeError(f"{url}: journal URL needs a file, e.g. journal:runs/t.log")
+                raise SatposeError(f"{shown}: journal URL needs a file, e.g. journal:runs/t.log")
             return HeartbeatJournalStorage(Path(path), cfg, callback)
         if "://" not in url:
             raise SatposeError(
-                f"{url}: not a storage URL (sqlite:///FILE, journal:FILE, postgresql://...)"
+                f"{shown}: not a storage URL (sqlite:///FILE, journal:FILE, postgresql://...)"
             )
         url = _with_installed_driver(url)
         engine_kwargs: dict[str, Any] = {}
@@ -127,7 +132,8 @@ def open_storage(url: str, cfg: StudyConfig) -> BaseStorage:
                 heartbeat_stale_trial_callback=callback,
             )
         except Exception as e:  # noqa: BLE001 - SQLAlchemy / driver errors vary by backend
-            raise SatposeError(f"{url}: cannot open storage ({type(e).__name__}: {e})") from None
+            why = redact(f"{type(e).__name__}: {e}", url)  # a driver may quote the URL
+            raise SatposeError(f"{shown}: cannot open storage ({why})") from None
 
 
 class WorkerSampler(BaseSampler):
