@@ -185,7 +185,7 @@ def _render_job(renderer, plan: Plan, job: Job) -> Label:
     """Render one job and write its image, mask and part; return its label."""
     import cv2
 
-    from satpose.render.renderer import keypoint_visibility
+    from satpose.render.layers import keypoint_visibility, mask_png
     from satpose.render.scene import LOOKS
 
     camera = plan.camera
@@ -202,12 +202,10 @@ def _render_job(renderer, plan: Plan, job: Job) -> Label:
     stem = PurePosixPath(job.filename).stem
     mask_file = paths.mask_dir / f"{stem}.png"
     ok, jpg = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
-    # 1-bit PNG: decodes to the same 0 / 255 image, a fraction of the size and time
-    ok2, png = cv2.imencode(".png", layers.mask, [cv2.IMWRITE_PNG_BILEVEL, 1])
-    if not (ok and ok2):
+    if not ok:
         raise SatposeError(f"{paths.image_dir / job.filename}: could not encode the image")
     atomic_write_bytes(paths.image_dir / job.filename, jpg.tobytes())
-    atomic_write_bytes(mask_file, png.tobytes())
+    atomic_write_bytes(mask_file, mask_png(layers))  # 1-bit: decodes to 0 / 255
 
     uv = project_points(KEYPOINTS, q, r, camera)
     visible = keypoint_visibility(layers, q, r, camera)

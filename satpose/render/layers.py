@@ -4,6 +4,8 @@ window of pixels it covers. Full-frame layers are made on demand."""
 
 from __future__ import annotations
 
+import struct
+import zlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -126,6 +128,34 @@ class RenderLayers:
         return earth
 
 
+def _png_chunk(tag: bytes, data: bytes) -> bytes:
+    return struct.pack(">I", len(data)) + tag + data + struct.pack(">I", zlib.crc32(tag + data))
+
+
+def mask_png(layers: RenderLayers) -> bytes:
+    """The full-frame mask as a 1-bit grayscale PNG (decodes to 0 / 255).
+
+    Written here rather than with cv2.imencode because only the window's rows hold
+    anything: packing them and deflating (level 1) the mostly empty rows takes a
+    quarter of OpenCV's time for the whole frame, for a file of the same size."""
+    w, h = layers.size
+    rows = np.zeros((h, 1 + (w + 7) // 8), np.uint8)  # filter byte 0, then the bits
+    if layers.window is not None:
+        x0, y0, x1, y1 = layers.window
+        band = np.zeros((y1 - y0, w), np.uint8)
+        band[:, x0:x1] = layers.sc_coverage >= MASK_COVERAGE
+        rows[y0:y1, 1:] = np.packbits(band, axis=1)
+    header = struct.pack(">IIBBBBB", w, h, 1, 0, 0, 0, 0)  # 1-bit gray, no interlace
+    return b"".join(
+        [
+            b"\x89PNG\r\n\x1a\n",
+            _png_chunk(b"IHDR", header),
+            _png_chunk(b"IDAT", zlib.compress(rows.tobytes(), 1)),
+            _png_chunk(b"IEND", b""),
+        ]
+    )
+
+
 def keypoint_visibility(
     layers: RenderLayers, q: np.ndarray, r: np.ndarray, camera: Camera
 ) -> np.ndarray:
@@ -170,5 +200,6 @@ __all__ = [
     "SAMPLES",
     "RenderLayers",
     "keypoint_visibility",
+    "mask_png",
     "upsample",
 ]

@@ -44,7 +44,7 @@ MIN_ROD_PX = 0.6  # rods are drawn at least this radius (pixels), dimmed to matc
 #: clouds) and a fixed turn of each so that they do not line up.
 EARTH_SCALES = (2.5, 70.0)
 EARTH_TURNS = (0.0, 2.3)
-_WINDOW_CACHE = 8  # window framebuffers kept (one pair per rounded window size)
+_WINDOW_CACHE = 6  # multisampled framebuffers kept (one per rounded window side)
 
 
 def _write_mat3(uniform, M: np.ndarray) -> None:
@@ -137,16 +137,18 @@ class Renderer:
             vertex_shader=shaders.SHADOW_VERT, fragment_shader=shaders.SHADOW_FRAG
         )
         self._earth_prog = ctx.program(
-            vertex_shader=shaders.EARTH_VERT, fragment_shader=shaders.EARTH_FRAG
+            vertex_shader=shaders.SCREEN_VERT, fragment_shader=shaders.EARTH_FRAG
+        )
+        self._resolve_prog = ctx.program(
+            vertex_shader=shaders.SCREEN_VERT, fragment_shader=shaders.RESOLVE_FRAG
         )
         vbo = ctx.buffer(self.mesh.oriented().interleaved().tobytes())
         fmt = (vbo, "3f 3f 1f 3f", "in_pos", "in_normal", "in_mat", "in_anchor")
         self._vao = ctx.vertex_array(self._prog, [fmt])
         self._shadow_vao = ctx.vertex_array(self._shadow_prog, [(vbo, "3f 28x", "in_pos")])
-        tri = np.array([-1, -1, 3, -1, -1, 3], dtype=np.float32)
-        self._earth_vao = ctx.vertex_array(
-            self._earth_prog, [(ctx.buffer(tri.tobytes()), "2f", "in_xy")]
-        )
+        tri = ctx.buffer(np.array([-1, -1, 3, -1, -1, 3], dtype=np.float32).tobytes())
+        self._earth_vao = ctx.vertex_array(self._earth_prog, [(tri, "2f", "in_xy")])
+        self._resolve_vao = ctx.vertex_array(self._resolve_prog, [(tri, "2f", "in_xy")])
         crinkle = textures.crinkle_map()
         self._crinkle = ctx.texture(crinkle.shape[1::-1], 4, crinkle.astype("f2"), dtype="f2")
         self._bank = [
@@ -161,6 +163,7 @@ class Renderer:
         p["min_rod_px"].value = MIN_ROD_PX
         p["depth_ab"].value = ((FAR + NEAR) / (FAR - NEAR), -2.0 * FAR * NEAR / (FAR - NEAR))
         self._earth_prog["bank_a"].value, self._earth_prog["bank_b"].value = 2, 3
+        self._resolve_prog["samples"].value = 4
 
     def _setup_targets(self) -> None:
         ctx = self.ctx
@@ -174,6 +177,7 @@ class Renderer:
         # plain copy, and a part of one with a per-sample shader pass (far slower).
         self._shadows: dict[int, tuple] = {}
         self._windows: OrderedDict[tuple[int, int], tuple] = OrderedDict()
+        self._resolved = None
 
     def _shadow_target(self, size: int):
         """The shadow depth texture and framebuffer of side ``size`` (made once)."""
@@ -228,30 +232,39 @@ class Renderer:
 
     # -- targets ------------------------------------------------------------------------
     def _targets(self, w: int, h: int):
-        """Multisampled and resolved framebuffers for a ``w`` x ``h`` window, of its
-        size rounded up to 32 pixels; the last few sizes are kept (a new pair costs
-        less than clearing part of a larger one)."""
-        key = (
-            min(-(-w // 32) * 32, self._pinhole.width),
-            min(-(-h // 32) * 32, self._pinhole.height),
-        )
+        """The multisampled framebuffer and sample texture for a ``w`` x ``h`` window
+        and the framebuffer its resolve is written to.
+
+        The multisampled one is a square of the window's longer side rounded up to
+        64 px (128 past 512; the last few sides are kept) and is cleared whole: llvmpipe
+        clears a whole framebuffer with a memory fill and a part of one with a shader
+        pass per sample. The resolve target is one, grown with the largest window:
+        the resolve pass writes the window only."""
+        n = max(w, h)
+        side = -(-n // (64 if n <= 512 else 128)) * (64 if n <= 512 else 128)
+        key = (min(side, self._pinhole.width), min(side, self._pinhole.height))
+        ctx = self.ctx
         if key in self._windows:
             self._windows.move_to_end(key)
-            return self._windows[key][:2]
-        ctx = self.ctx
-        bufs = [
-            ctx.renderbuffer(key, 4, samples=SAMPLES, dtype="f2"),
-            ctx.depth_renderbuffer(key, samples=SAMPLES),
-            ctx.renderbuffer(key, 4, dtype="f2"),
-        ]
-        msaa = ctx.framebuffer(color_attachments=[bufs[0]], depth_attachment=bufs[1])
-        resolved = ctx.framebuffer(color_attachments=[bufs[2]])
-        self._windows[key] = (msaa, resolved, bufs)
-        if len(self._windows) > _WINDOW_CACHE:
-            old_msaa, old_resolved, old_bufs = self._windows.popitem(last=False)[1]
-            for obj in (old_msaa, old_resolved, *old_bufs):
-                obj.release()
-        return msaa, resolved
+        else:
+            tex = ctx.texture(key, 4, samples=SAMPLES, dtype="f2")
+            depth = ctx.depth_renderbuffer(key, samples=SAMPLES)
+            fbo = ctx.framebuffer(color_attachments=[tex], depth_attachment=depth)
+            self._windows[key] = (fbo, tex, depth)
+            if len(self._windows) > _WINDOW_CACHE:
+                for obj in self._windows.popitem(last=False)[1]:
+                    obj.release()
+        old = self._resolved.size if self._resolved is not None else (0, 0)
+        if old[0] < w or old[1] < h:
+            size = (max(old[0], -(-w // 256) * 256), max(old[1], -(-h // 256) * 256))
+            if self._resolved is not None:
+                self._resolved.color_attachments[0].release()
+                self._resolved.release()
+            self._resolved = ctx.framebuffer(
+                color_attachments=[ctx.renderbuffer(size, 4, dtype="f2")]
+            )
+        fbo, tex, _ = self._windows[key]
+        return fbo, tex, self._resolved
 
     def _crop(self, R: np.ndarray, t: np.ndarray) -> tuple[int, int, int, int] | None:
         """Pixel window ``(x0, y0, x1, y1)`` (exclusive ends) of the pinhole image that
@@ -356,7 +369,7 @@ class Renderer:
         shadow_fbo.use()
         shadow_fbo.clear(depth=1.0)
         self._shadow_vao.render(moderngl.TRIANGLES)  # both faces: no light leaks
-        msaa, resolved = self._targets(cw, ch)
+        msaa, samples, resolved = self._targets(cw, ch)
         shadow_tex.use(location=0)
         self._crinkle.use(location=1)
         msaa.viewport = (0, 0, *msaa.size)
@@ -368,7 +381,11 @@ class Renderer:
         ctx.front_face = "cw"  # image rows run down the framebuffer: windings mirror
         self._vao.render(moderngl.TRIANGLES)
         ctx.disable(moderngl.CULL_FACE)
-        ctx.copy_framebuffer(resolved, msaa)
+        ctx.disable(moderngl.DEPTH_TEST)
+        resolved.viewport = (0, 0, cw, ch)
+        resolved.use()
+        samples.use(location=4)
+        self._resolve_vao.render(moderngl.TRIANGLES, vertices=3)
         raw = resolved.read(viewport=(0, 0, cw, ch), components=3, dtype="f2")
         sc = np.frombuffer(raw, dtype=np.float16).reshape(ch, cw, 3).astype(np.float32)
         # channel 2 is the coverage-weighted mean of the covered samples' z - z_ref

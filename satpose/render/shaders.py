@@ -1,5 +1,5 @@
 """GLSL sources of the renderer: the spacecraft (vertex, fragment), its shadow map,
-and the Earth.
+the resolve of its samples, and the Earth.
 
 Noise comes from pre-computed textures (:mod:`satpose.render.textures`): one fetch
 instead of dozens of hashes per pixel, which is what a software rasteriser such as
@@ -152,10 +152,21 @@ void main() {
 }
 """
 
-EARTH_VERT = """
+SCREEN_VERT = """
 #version 330
 in vec2 in_xy;
 void main() { gl_Position = vec4(in_xy, 0.0, 1.0); }
+"""
+
+RESOLVE_FRAG = """
+#version 330
+uniform sampler2DMS samples;  // the spacecraft pass, SAMPLES = 4 per pixel
+out vec4 frag;
+void main() {
+    ivec2 p = ivec2(gl_FragCoord.xy);
+    frag = 0.25 * (texelFetch(samples, p, 0) + texelFetch(samples, p, 1)
+                   + texelFetch(samples, p, 2) + texelFetch(samples, p, 3));
+}
 """
 
 EARTH_FRAG = """
@@ -217,4 +228,12 @@ void main() {
 }
 """
 
-__all__ = ["EARTH_FRAG", "EARTH_VERT", "FRAG", "SHADOW_FRAG", "SHADOW_VERT", "VERT"]
+__all__ = [
+    "EARTH_FRAG",
+    "FRAG",
+    "RESOLVE_FRAG",
+    "SCREEN_VERT",
+    "SHADOW_FRAG",
+    "SHADOW_VERT",
+    "VERT",
+]
