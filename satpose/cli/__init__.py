@@ -46,9 +46,10 @@ def _register() -> None:
     app.command("report")(report.command)
     app.command("export")(export.command)
     app.command("demo")(demo.command)
-    from satpose.cli import tune
+    from satpose.cli import models, tune
 
     app.command("tune")(tune.command)
+    app.command("models")(models.command)
 
 
 _register()

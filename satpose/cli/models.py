@@ -1,0 +1,50 @@
+"""``satpose models``: the shipped models, what they are and how well they do."""
+
+from __future__ import annotations
+
+import json
+
+import typer
+
+
+def _describe(m) -> list[str]:
+    from satpose.config import load_config
+
+    cfg = load_config(m.path / "config.yaml")
+    det, pose = cfg.model.detector, cfg.model.pose
+    card = m.card
+    lines = [
+        f"{m.name}: {card.get('summary', '')}".rstrip(": "),
+        f"  detector: {det.name} ({det.backbone}), input {det.input_size[1]}x{det.input_size[0]}, "
+        f"{det.refine_passes} refinement pass(es)",
+        f"  pose: {pose.backbone}, heads {'+'.join(pose.heads)}, crop "
+        f"{pose.input_size[1]}x{pose.input_size[0]}",
+    ]
+    if card.get("data"):
+        lines.append(f"  trained on: {card['data']}")
+    if card.get("command"):
+        lines.append(f"  made with: {card['command']}")
+    if card.get("training"):
+        lines.append(f"  training: {card['training']}")
+    for name, value in card.get("metrics", {}).items():
+        lines.append(f"  {name}: {value}")
+    return lines
+
+
+def command(
+    as_json: bool = typer.Option(False, "--json", help="Print the model cards as JSON."),
+) -> None:
+    """List the shipped models: name, networks, input sizes, training data and command,
+    and their measured accuracy. A model's name works wherever a run folder does, e.g.
+    `satpose predict tango-quick IMAGES --camera speed --out OUT`."""
+    from satpose.zoo import shipped_models
+
+    models = shipped_models()
+    if as_json:
+        typer.echo(json.dumps({m.name: m.card for m in models}, indent=2))
+        return
+    if not models:
+        typer.echo("no shipped models in this installation")
+        return
+    for m in models:
+        typer.echo("\n".join(_describe(m)))

@@ -1,0 +1,67 @@
+"""Shipped models: trained networks that come with the package, usable by name wherever
+a run folder is (``satpose predict tango-quick IMAGES``, ``evaluate``, ``export``,
+``train --weights``).
+
+A shipped model is a folder ``satpose/zoo/<name>/`` laid out like a run folder
+(``config.yaml``, ``dataset.json``, ``detector.safetensors``, ``pose.safetensors``)
+plus ``card.json``: how it was made (data, command, steps, hours) and what it
+measured. Nothing is downloaded: the weights are package data.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from satpose.errors import SatposeError
+from satpose.fileio import read_json
+
+ZOO_DIR = Path(__file__).parent
+CARD = "card.json"
+
+
+@dataclass(frozen=True)
+class ShippedModel:
+    """One shipped model: its name, folder and card (a dict, see ``card.json``)."""
+
+    name: str
+    path: Path
+    card: dict
+
+
+def shipped_models() -> list[ShippedModel]:
+    """Every shipped model whose folder holds a card and both networks, by name."""
+    out = []
+    for d in sorted(p for p in ZOO_DIR.iterdir() if p.is_dir()):
+        card = d / CARD
+        nets = [d / "detector.safetensors", d / "pose.safetensors", d / "config.yaml"]
+        if card.is_file() and all(f.is_file() for f in nets):
+            out.append(ShippedModel(d.name, d, read_json(card)))
+    return out
+
+
+def is_shipped(path: Path | str) -> bool:
+    """Whether ``path`` is (inside) the folder of a shipped model."""
+    try:
+        Path(path).resolve().relative_to(ZOO_DIR.resolve())
+    except ValueError:
+        return False
+    return True
+
+
+def resolve_run(run: Path | str) -> Path:
+    """A run folder, or the folder of the shipped model named ``run``.
+
+    An existing path wins over a model name; a name that is neither gives a
+    SatposeError listing the shipped models."""
+    p = Path(run)
+    if p.exists():
+        return p
+    names = {m.name: m.path for m in shipped_models()}
+    if str(run) in names:
+        return names[str(run)]
+    known = ", ".join(sorted(names)) or "none"
+    raise SatposeError(f"{run}: no such run folder or shipped model (shipped: {known})")
+
+
+__all__ = ["CARD", "ZOO_DIR", "ShippedModel", "is_shipped", "resolve_run", "shipped_models"]
