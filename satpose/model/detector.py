@@ -22,6 +22,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from satpose.geometry.crop import detector_input  # noqa: F401 - the one resize, re-exported
+from satpose.model.backbone import feature_backbone
 from satpose.model.config import DetectorConfig
 from satpose.model.registry import register_model
 
@@ -46,19 +47,10 @@ class BoxDetector(nn.Module):
 
     def __init__(self, cfg: DetectorConfig) -> None:
         super().__init__()
-        import timm
-
         if len(cfg.levels) != 2:
             raise ValueError(f"box_detector fuses two levels (finer, coarser), got {cfg.levels}")
         self.cfg = cfg
-        self.backbone = timm.create_model(
-            cfg.backbone,
-            pretrained=False,
-            features_only=True,
-            in_chans=cfg.in_chans,
-            out_indices=tuple(cfg.levels),
-            drop_path_rate=cfg.drop_path_rate,
-        )
+        self.backbone = feature_backbone(cfg.backbone, cfg.in_chans, cfg.levels, cfg.drop_path_rate)
         c_fine, c_coarse = self.backbone.feature_info.channels()
         c = cfg.channels
         self.lat_fine = nn.Conv2d(c_fine, c, 1)

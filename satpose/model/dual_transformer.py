@@ -24,6 +24,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from satpose.model.backbone import feature_backbone
 from satpose.model.config import PoseNetConfig
 from satpose.model.registry import register_model
 
@@ -108,8 +109,6 @@ class DualChannelPoseNet(nn.Module):
 
     def __init__(self, cfg: PoseNetConfig) -> None:
         super().__init__()
-        import timm
-
         self.cfg = cfg
         use_t = "transformer" in cfg.heads
         use_k = "keypoints" in cfg.heads
@@ -117,14 +116,7 @@ class DualChannelPoseNet(nn.Module):
             ({cfg.level_t, cfg.level_r} if use_t else set())
             | (set(cfg.keypoints.levels) if use_k else set())
         )
-        self.backbone = timm.create_model(
-            cfg.backbone,
-            pretrained=False,
-            features_only=True,
-            in_chans=cfg.in_chans,
-            out_indices=tuple(levels),
-            drop_path_rate=cfg.drop_path_rate,
-        )
+        self.backbone = feature_backbone(cfg.backbone, cfg.in_chans, levels, cfg.drop_path_rate)
         chans = dict(zip(levels, self.backbone.feature_info.channels(), strict=True))
         self.strides = dict(zip(levels, self.backbone.feature_info.reduction(), strict=True))
         self._pos = {lvl: i for i, lvl in enumerate(levels)}

@@ -30,6 +30,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from satpose.model.backbone import feature_backbone
 from satpose.model.config import DetectorConfig
 from satpose.model.detector import ConvBNAct
 from satpose.model.registry import register_model
@@ -87,17 +88,8 @@ class EdgeDetector(nn.Module):
 
     def __init__(self, cfg: DetectorConfig) -> None:
         super().__init__()
-        import timm
-
         self.cfg = cfg
-        self.backbone = timm.create_model(
-            cfg.backbone,
-            pretrained=False,
-            features_only=True,
-            in_chans=cfg.in_chans,
-            out_indices=tuple(cfg.levels),
-            drop_path_rate=cfg.drop_path_rate,
-        )
+        self.backbone = feature_backbone(cfg.backbone, cfg.in_chans, cfg.levels, cfg.drop_path_rate)
         c = cfg.channels
         chans = self.backbone.feature_info.channels()
         self.lateral = nn.ModuleList(nn.Conv2d(ci, c, 1) for ci in chans)
