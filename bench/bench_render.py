@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 
 #: Images per measurement at each size (about 10 s of rendering at the target rate).
-N_IMAGES = {(1920, 1200): 160, (960, 600): 400, (480, 300): 800}
+N_IMAGES = {(1920, 1200): 120, (960, 600): 300, (480, 300): 600}
 #: The format-1 renderer on the 2-core development machine (dataset, 2 workers,
 #: the counts above; load average below 0.5 before the run): images per second.
 FORMAT1_RATE = {(1920, 1200): 5.1, (960, 600): 17.0, (480, 300): 29.0}

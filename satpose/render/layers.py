@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from satpose.geometry import Camera, project_points, transform_points
+from satpose.geometry import Camera, project_camera_points, transform_points
 
 BACKGROUND_DEPTH = 1.0e4  # depth where no spacecraft is
 SAMPLES = 4  # MSAA samples; a mask pixel is one that at least one sample covers
@@ -168,7 +168,7 @@ def keypoint_visibility(
     from satpose.tango import KEYPOINTS
 
     p = transform_points(KEYPOINTS, q, r)
-    uv = project_points(KEYPOINTS, q, r, camera)
+    uv, _ = project_camera_points(p, camera)
     w, h = layers.size
     out = np.zeros(len(KEYPOINTS), dtype=bool)
     for k, ((u, v), z) in enumerate(zip(uv, p[:, 2], strict=True)):

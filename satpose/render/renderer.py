@@ -389,7 +389,7 @@ class Renderer:
         raw = resolved.read(viewport=(0, 0, cw, ch), components=3, dtype="f2")
         sc = np.frombuffer(raw, dtype=np.float16).reshape(ch, cw, 3).astype(np.float32)
         # channel 2 is the coverage-weighted mean of the covered samples' z - z_ref
-        return window, *(np.ascontiguousarray(sc[..., k]) for k in range(3))
+        return window, sc[..., 0], sc[..., 1], sc[..., 2]
 
     def _to_output(self, window, rad, cov, zsum):
         """The spacecraft's window, radiance, coverage and depth from pinhole to output

@@ -8,6 +8,8 @@ from dataclasses import replace
 import cv2
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from satpose.geometry import Camera
 from satpose.render.camera_effects import (
@@ -155,6 +157,23 @@ def test_full_frame_layers_match_the_window():
     np.testing.assert_allclose(rad[20:50, 10:60][inside], lay.sc_radiance[inside])
     assert np.all(lay.depth[lay.mask == 0] == 1.0e4)
     assert np.all(lay.depth[20:50, 10:60][inside] == 5.0)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**31 - 1))
+def test_box_and_png_from_the_window_equal_the_full_masks(seed):
+    from satpose.data.boxes import mask_bbox
+    from satpose.render.generate import _mask_box
+    from satpose.render.layers import mask_png
+
+    rng = np.random.default_rng(seed)
+    w, h = int(rng.integers(1, 40)), int(rng.integers(1, 30))
+    x0, y0 = int(rng.integers(0, W - w)), int(rng.integers(0, H - h))
+    lay = _layers(window=(x0, y0, x0 + w, y0 + h))
+    lay.sc_coverage[:] = rng.choice([0.0, 0.25, 1.0], (h, w), p=[0.7, 0.1, 0.2])
+    assert _mask_box(lay) == mask_bbox(lay.mask > 0)
+    decoded = cv2.imdecode(np.frombuffer(mask_png(lay), np.uint8), cv2.IMREAD_GRAYSCALE)
+    np.testing.assert_array_equal(decoded, lay.mask)
 
 
 # -- textures, the Earth's chart, the mesh ---------------------------------------------

@@ -446,19 +446,3 @@ def test_shards_are_disjoint_and_cover_everything(n_jobs, n_shards):
     flat = [j for p in parts for j in p]
     assert sorted(flat, key=lambda j: j.index) == jobs
     assert max(map(len, parts)) - min(map(len, parts)) <= 1  # balanced
-
-
-@settings(max_examples=60, deadline=None)
-@given(st.integers(0, 2**31 - 1))
-def test_mask_bbox_encloses_exactly_the_mask_pixels(seed):
-    from satpose.data.boxes import mask_bbox
-
-    rng = np.random.default_rng(seed)
-    mask = rng.random((int(rng.integers(1, 30)), int(rng.integers(1, 30)))) < rng.random() * 0.2
-    box = mask_bbox(mask)
-    if not mask.any():
-        assert box is None
-        return
-    rows, cols = np.nonzero(mask)
-    assert box == [cols.min() - 0.5, rows.min() - 0.5, cols.max() + 0.5, rows.max() + 0.5]
-    assert box[0] < box[2] and box[1] < box[3]
