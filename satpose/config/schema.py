@@ -67,9 +67,12 @@ class ModelConfig(_Strict):
 
 
 class OptimConfig(_Strict):
-    """AdamW over both networks, linear warm-up then cosine (or constant) decay."""
+    """AdamW over both networks, linear warm-up then cosine (or constant) decay;
+    ``detector_lr``: the detector's own learning rate (None: ``lr``), on the same
+    schedule."""
 
     lr: float = Field(1e-3, gt=0.0)
+    detector_lr: float | None = Field(None, gt=0.0)
     weight_decay: float = Field(1e-4, ge=0.0)
     betas: tuple[float, float] = (0.9, 0.999)
     schedule: Literal["cosine", "constant"] = "cosine"

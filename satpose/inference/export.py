@@ -91,6 +91,14 @@ def _pose_outputs(pose_net):
     return PoseOutputs(pose_net).eval()
 
 
+def _has_confidence(det, input_size) -> bool:
+    """Whether the detector's output carries a confidence column (``(B, 5)``)."""
+    import torch
+
+    with torch.no_grad():
+        return det(torch.zeros(1, 1, *input_size)).shape[-1] == 5
+
+
 def _max_diff(det, pose, info, n: int = 2, seed: int = 0) -> float:
     """Largest |ONNX Runtime - PyTorch| over both networks' outputs on random inputs."""
     import torch
@@ -156,9 +164,11 @@ def export_run(
             "input": "image (B, 1, h, w) float32 in [0, 1]: the whole image, area-resized, "
             "then (refinement passes) the window about the previous box",
             "input_size": list(det_size),
-            "output": "box (B, 4): x_min, y_min, x_max, y_max normalised, x_n = (u + 0.5) / W",
+            "output": "box (B, 4): x_min, y_min, x_max, y_max normalised, x_n = (u + 0.5) / W"
+            + (", then the confidence in [0, 1] (B, 5)" if _has_confidence(det, det_size) else ""),
             "refine_passes": settings.refine_passes,
             "refine_scale": settings.refine_scale,
+            "min_confidence": settings.min_confidence,
         },
         "pose": {
             "file": files[1].name,

@@ -4,6 +4,7 @@ export`` folder: onnxruntime + numpy + OpenCV, never torch.
 The export folder (``satpose export RUN --onnx OUT``) holds::
 
     OUT/detector.onnx         image (B, 1, h, w) in [0, 1] -> box (B, 4), normalised
+                              (B, 5) with the confidence after it (edge_detector)
     OUT/pose.onnx             crop (B, 1, H, W) in [0, 1] -> t (B, 3), q (B, 4)
     OUT/satpose_export.json   camera, input sizes, refinement passes, crop scale,
                               pose parameterisation

@@ -2,7 +2,8 @@
 decode, shared by the PyTorch and the ONNX Runtime backends.
 
 A :class:`Backend` is two callables on float32 batches in [0, 1]: the detector,
-``(B, 1, h, w) -> (B, 4)`` boxes normalised to the input's edges, and the pose
+``(B, 1, h, w) -> (B, 4)`` boxes normalised to the input's edges, or ``(B, 5)`` with
+a confidence in [0, 1] after the box (``edge_detector``), and the pose
 network, ``(B, 1, H, W) -> {name: (B, ...)}`` raw outputs (``t`` and ``q`` today).
 Everything else, the image resizes, the refinement windows, the crops and the
 decoding, is numpy / OpenCV here, so both backends run exactly the same code between
@@ -44,6 +45,7 @@ class PipelineSettings:
     crop_scale: float
     refine_passes: int = 0
     refine_scale: float = 2.0
+    min_confidence: float = 0.25
 
     @property
     def det_wh(self) -> tuple[int, int]:
@@ -63,18 +65,20 @@ class PipelineSettings:
             float(cfg.data.crop_scale),
             int(d.refine_passes),
             float(d.refine_scale),
+            float(d.min_confidence),
         )
 
     @classmethod
     def from_export(cls, d: Mapping) -> PipelineSettings:
         """From the fields of ``satpose_export.json`` (refinement absent in older
-        exports: no passes)."""
+        exports: no passes; their detectors give no confidence)."""
         return cls(
             tuple(int(v) for v in d["detector"]["input_size"]),
             tuple(int(v) for v in d["pose"]["input_size"]),
             float(d["crop_scale"]),
             int(d["detector"].get("refine_passes", 0)),
             float(d["detector"].get("refine_scale", 2.0)),
+            float(d["detector"].get("min_confidence", 0.25)),
         )
 
 
@@ -107,39 +111,91 @@ def window_box_to_full(box_n: np.ndarray, crop: CropTransform) -> np.ndarray:
     return b * wh + np.array([crop.x0, crop.y0, crop.x0, crop.y0]) - 0.5
 
 
+@dataclass(frozen=True)
+class Detections:
+    """The detector's answer for N images: ``box`` (after the refinement passes) and
+    ``coarse`` (pass 0 alone), ``(N, 4)`` full-image pixels; ``confidence (N,)``, the
+    least over the passes (NaN from a detector that gives none); ``flagged (N,)``:
+    confidence below the threshold, or an output that is no box (not finite, or
+    empty), which is then replaced by the whole image so that the rest of the
+    pipeline still runs."""
+
+    box: np.ndarray
+    coarse: np.ndarray
+    confidence: np.ndarray
+    flagged: np.ndarray
+
+
+def _run_detector(
+    run_detector: Callable[[np.ndarray], np.ndarray], x: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Normalised boxes ``(B, 4)`` and confidences ``(B,)`` (NaN when the detector
+    gives none) of a batch ``(B, h, w)``."""
+    out = np.asarray(run_detector(x[:, None].astype(np.float32)), dtype=np.float64)
+    if out.ndim != 2 or out.shape[0] != len(x) or out.shape[1] not in (4, 5):
+        raise SatposeError(f"detector output of shape {out.shape}: expected (B, 4) or (B, 5)")
+    conf = out[:, 4] if out.shape[1] == 5 else np.full(len(out), np.nan)
+    return out[:, :4], conf
+
+
+def _usable(boxes: np.ndarray, size: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(boxes, ok)``: the boxes that are not finite or empty replaced by the whole
+    image ``size (N, 4)`` = (W, H, W, H), and which boxes were fine."""
+    ok = np.isfinite(boxes).all(1) & (boxes[:, 2] > boxes[:, 0]) & (boxes[:, 3] > boxes[:, 1])
+    whole = np.concatenate([np.full((len(size), 2), -0.5), size[:, 2:] - 0.5], 1)
+    return np.where(ok[:, None], boxes, whole), ok
+
+
+def detect(
+    run_detector: Callable[[np.ndarray], np.ndarray],
+    imgs: Sequence[np.ndarray],
+    settings: PipelineSettings,
+) -> Detections:
+    """Coarse-to-fine detection on float gray images in [0, 1] (full-image pixels).
+
+    Pass 0 sees the whole image area-resized to the detector input; each refinement
+    pass sees the full-resolution window :func:`refine_window` about the previous
+    box, and its box is mapped back with :func:`window_box_to_full` and clipped to the
+    image. See :class:`Detections` for the confidence and the flags.
+    """
+    det_in = np.stack([detector_input(im, settings.detector_input) for im in imgs])
+    nbox, conf = _run_detector(run_detector, det_in)
+    size = np.array([[im.shape[1], im.shape[0]] * 2 for im in imgs], dtype=np.float64)
+    boxes, ok = _usable(nbox * size - 0.5, size)
+    coarse = boxes.copy()
+    for _ in range(int(settings.refine_passes)):
+        wins = [refine_window(b, settings.det_wh, settings.refine_scale) for b in boxes]
+        x = np.stack([apply_crop(im, c) for im, c in zip(imgs, wins, strict=True)])
+        nbox, c = _run_detector(run_detector, x)
+        conf = np.fmin(conf, c)
+        full = np.stack([window_box_to_full(b, w) for b, w in zip(nbox, wins, strict=True)])
+        boxes, ok_pass = _usable(np.clip(full, -0.5, size - 0.5), size)
+        ok &= ok_pass
+    flagged = ~ok | (conf < settings.min_confidence)
+    return Detections(boxes, coarse, conf, flagged)
+
+
 def detect_boxes(
     run_detector: Callable[[np.ndarray], np.ndarray],
     imgs: Sequence[np.ndarray],
     settings: PipelineSettings,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Coarse-to-fine boxes of float gray images in [0, 1], in full-image pixels.
-
-    Pass 0 sees the whole image area-resized to the detector input; each refinement
-    pass sees the full-resolution window :func:`refine_window` about the previous
-    box, and its box is mapped back with :func:`window_box_to_full` and clipped to the
-    image. Returns ``(final boxes, pass-0 boxes)``, each ``(N, 4)``.
-    """
-    det_in = np.stack([detector_input(im, settings.detector_input) for im in imgs])
-    nbox = np.asarray(run_detector(det_in[:, None].astype(np.float32)), dtype=np.float64)
-    size = [np.array([im.shape[1], im.shape[0]] * 2, dtype=np.float64) for im in imgs]
-    boxes = np.stack([b * s - 0.5 for b, s in zip(nbox, size, strict=True)])
-    coarse = boxes.copy()
-    for _ in range(int(settings.refine_passes)):
-        wins = [refine_window(b, settings.det_wh, settings.refine_scale) for b in boxes]
-        x = np.stack([apply_crop(im, c) for im, c in zip(imgs, wins, strict=True)])
-        nbox = np.asarray(run_detector(x[:, None].astype(np.float32)), dtype=np.float64)
-        boxes = np.stack(
-            [
-                np.clip(window_box_to_full(b, c), -0.5, s - 0.5)
-                for b, c, s in zip(nbox, wins, size, strict=True)
-            ]
-        )
-    return boxes, coarse
+    """``(final boxes, pass-0 boxes)``, each ``(N, 4)`` full-image pixels, of
+    :func:`detect`."""
+    d = detect(run_detector, imgs, settings)
+    return d.box, d.coarse
 
 
 def _empty() -> dict[str, np.ndarray]:
     z = np.zeros
-    return {"q": z((0, 4)), "r": z((0, 3)), "box": z((0, 4)), "box_coarse": z((0, 4))}
+    return {
+        "q": z((0, 4)),
+        "r": z((0, 3)),
+        "box": z((0, 4)),
+        "box_coarse": z((0, 4)),
+        "confidence": z(0),
+        "flagged": z(0, bool),
+    }
 
 
 @dataclass
@@ -159,7 +215,9 @@ class Pipeline:
     ) -> dict[str, np.ndarray]:
         """Poses of 8-bit gray images ``(H, W)`` of any sizes (``camera`` is scaled to
         each): ``q (N, 4)``, ``r (N, 3)``, ``box (N, 4)`` (after the refinement
-        passes), ``box_coarse (N, 4)`` (pass 0 alone), ``det_ms`` / ``pose_ms`` (each
+        passes), ``box_coarse (N, 4)`` (pass 0 alone), the detector's ``confidence
+        (N,)`` and ``flagged (N,)`` (:class:`Detections`: the box, and so the pose, of
+        a flagged image are not to be trusted), ``det_ms`` / ``pose_ms`` (each
         stage's wall time with its pre/post-processing, divided by N) and what the
         decoder adds (:func:`~satpose.inference.decode.decode_outputs`: ``method``,
         ``poses`` per method, keypoints, ...)."""
@@ -174,7 +232,8 @@ class Pipeline:
         t0 = time.perf_counter()
         # float images throughout: a crop rounded to 8 bits would step with the window
         fimgs = [to_float(im) for im in imgs]
-        boxes, coarse = detect_boxes(self.backend.detect, fimgs, s)
+        det = detect(self.backend.detect, fimgs, s)
+        boxes = det.box
         t1 = time.perf_counter()
         crops = [crop_window(b, s.crop_wh, scale=s.crop_scale) for b in boxes]
         x = np.stack([apply_crop(im, c) for im, c in zip(fimgs, crops, strict=True)])
@@ -185,7 +244,9 @@ class Pipeline:
         return {
             **decoded,
             "box": boxes,
-            "box_coarse": coarse,
+            "box_coarse": det.coarse,
+            "confidence": det.confidence,
+            "flagged": det.flagged,
             "det_ms": np.full(n, 1e3 * (t1 - t0) / n),
             "pose_ms": np.full(n, 1e3 * (t2 - t1) / n),
         }

@@ -11,6 +11,7 @@ stops at the first one instead.
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -39,13 +40,18 @@ __all__ = [
 @dataclass
 class Prediction:
     """One image's result: attitude ``q`` (q_vbs2tango, scalar first), position ``r``
-    (metres, camera frame), the detector's box (full-image pixels) and timings (ms)."""
+    (metres, camera frame), the detector's box (full-image pixels) and timings (ms);
+    the detector's ``confidence`` (NaN when it gives none) and ``flagged``: no
+    spacecraft found or an unreadable detector output, so box and pose are not to be
+    trusted (:class:`satpose.inference.pipeline.Detections`)."""
 
     q: np.ndarray
     r: np.ndarray
     box: np.ndarray
     timings: dict[str, float] = field(default_factory=dict)
     filename: str = ""
+    confidence: float = float("nan")
+    flagged: bool = False
 
 
 @dataclass(frozen=True)
@@ -154,7 +160,11 @@ class Predictor:
                     "detector_ms": float(res["det_ms"][i]),
                     "pose_ms": float(res["pose_ms"][i]),
                 }
-                out.append(Prediction(res["q"][i], res["r"][i], res["box"][i], timings))
+                conf, flag = float(res["confidence"][i]), bool(res["flagged"][i])
+                pred = Prediction(
+                    res["q"][i], res["r"][i], res["box"][i], timings, confidence=conf, flagged=flag
+                )
+                out.append(pred)
         return out
 
     def predict_files(
@@ -242,9 +252,9 @@ def write_predictions(
     failed: Sequence[Failure] = (),
 ) -> list[Path]:
     """``OUT.csv`` in the Kelvins 2019 layout (``filename, q1..q4, r1..r3``, no header)
-    and ``OUT.json`` with boxes, timings and the ``failed`` images (file name, path,
-    reason). ``out`` may be given with or without a ``.csv`` / ``.json`` suffix. Both
-    are written atomically."""
+    and ``OUT.json`` with boxes, detector confidences and flags, timings and the
+    ``failed`` images (file name, path, reason). ``out`` may be given with or without
+    a ``.csv`` / ``.json`` suffix. Both are written atomically."""
     from satpose.data.submission import SubmissionRow, write_submission
     from satpose.fileio import atomic_write_text
 
@@ -261,6 +271,8 @@ def write_predictions(
                 "q": [float(v) for v in p.q],
                 "r": [float(v) for v in p.r],
                 "box": [float(v) for v in p.box],
+                "confidence": None if math.isnan(p.confidence) else p.confidence,
+                "flagged": p.flagged,
                 "timings_ms": p.timings,
             }
             for p in predictions

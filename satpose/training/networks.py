@@ -63,7 +63,11 @@ class Networks:
         """Fresh networks (initialised from torch's global generator, detector first)."""
         detector = create_detector(cfg.model.detector).to(device)
         pose = create_pose_net(cfg.model.pose).to(device)
-        optimizer = make_optimizer([*pose.parameters(), *detector.parameters()], cfg)
+        det_lr = cfg.optim.detector_lr
+        if det_lr is None:  # one pair of groups, as before the detector had its own lr
+            optimizer = make_optimizer([*pose.parameters(), *detector.parameters()], cfg)
+        else:
+            optimizer = make_optimizer(pose.parameters(), cfg, [(detector.parameters(), det_lr)])
         scheduler = make_scheduler(optimizer, total_steps, cfg)
         use_amp = cfg.runtime.amp and device.type == "cuda"
         scaler = torch.amp.GradScaler("cuda", enabled=use_amp)

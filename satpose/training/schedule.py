@@ -17,21 +17,26 @@ from satpose.config import TrainConfig
 from satpose.training.distributed import DistInfo, all_reduce_sum
 
 
-def make_optimizer(params: Iterable[torch.nn.Parameter], cfg: TrainConfig) -> torch.optim.Optimizer:
-    """AdamW; no weight decay on biases and normalisation weights (1-D tensors)."""
-    decay, no_decay = [], []
-    for p in params:
-        if p.requires_grad:
-            (no_decay if p.ndim <= 1 else decay).append(p)
+def make_optimizer(
+    params: Iterable[torch.nn.Parameter],
+    cfg: TrainConfig,
+    extra: Iterable[tuple[Iterable[torch.nn.Parameter], float]] = (),
+) -> torch.optim.Optimizer:
+    """AdamW; no weight decay on biases and normalisation weights (1-D tensors).
+    ``params`` learn at ``optim.lr``; each ``(params, lr)`` of ``extra`` at its own lr
+    (the same schedule scales every group)."""
     o = cfg.optim
-    return torch.optim.AdamW(
-        [
-            {"params": decay, "weight_decay": o.weight_decay},
-            {"params": no_decay, "weight_decay": 0.0},
-        ],
-        lr=o.lr,
-        betas=tuple(o.betas),
-    )
+    groups = []
+    for ps, lr in ((params, o.lr), *extra):
+        decay, no_decay = [], []
+        for p in ps:
+            if p.requires_grad:
+                (no_decay if p.ndim <= 1 else decay).append(p)
+        groups += [
+            {"params": decay, "weight_decay": o.weight_decay, "lr": lr},
+            {"params": no_decay, "weight_decay": 0.0, "lr": lr},
+        ]
+    return torch.optim.AdamW(groups, lr=o.lr, betas=tuple(o.betas))
 
 
 class WarmupCosine:

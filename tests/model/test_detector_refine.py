@@ -9,6 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from satpose.data.preprocess import to_float
+from satpose.errors import SatposeError
 from satpose.geometry import crop_box
 from satpose.inference.pipeline import (
     PipelineSettings,
@@ -187,3 +188,99 @@ def test_train_items_mix_windows_and_whole_images(tmp_path):
     assert 8 <= n_win <= 32
     ds_val = PoseTrainDataset(labels, lambda lb: tmp_path / "a.png", cam, cfg, seed=3, train=False)
     np.testing.assert_allclose(ds_val[0]["det_box"].numpy(), full, atol=1e-6)
+
+
+@pytest.mark.parametrize(
+    ("size", "px", "scale"),
+    [((333, 211), (150, 90, 173, 105), 1.37), ((301, 187), (61, 40, 80, 63), 2.71)],
+)
+def test_refinement_is_exact_at_non_integer_scales(size, px, scale):
+    """Windows whose scale to the detector input is no integer (nor a simple
+    fraction) still map the window's box back onto the true box."""
+    img, true = _scene(*size, px)
+    det = EdgeDetector(offset=np.array([0.01, -0.01, 0.01, -0.01]))
+    s = PipelineSettings(DET_HW, (96, 96), 1.25, refine_passes=1, refine_scale=scale)
+    final, _ = detect_boxes(det, [to_float(img)], s)
+    win = refine_window(final[0], s.det_wh, scale)
+    assert win.scale != round(win.scale)
+    np.testing.assert_allclose(final[0], true, atol=0.05)
+
+
+def _with_confidence(conf: float, box=(0.4, 0.4, 0.6, 0.6)):
+    def det(x: np.ndarray) -> np.ndarray:
+        return np.tile([*box, conf], (x.shape[0], 1))
+
+    return det
+
+
+def test_confidence_is_the_least_over_the_passes_and_flags_below_the_threshold():
+    from satpose.inference.pipeline import detect
+
+    img = to_float(_scene(320, 200, (150, 90, 173, 105))[0])
+    calls = iter([0.9, 0.3])
+
+    def det(x: np.ndarray) -> np.ndarray:
+        return _with_confidence(next(calls))(x)
+
+    d = detect(det, [img], _settings(1))
+    assert d.confidence[0] == pytest.approx(0.3) and not d.flagged[0]
+    low = detect(_with_confidence(0.1), [img], _settings(1))
+    assert low.flagged[0] and low.confidence[0] == pytest.approx(0.1)
+    # a detector without a confidence (box_detector) is flagged only for bad boxes
+    plain = detect(lambda x: np.tile([0.4, 0.4, 0.6, 0.6], (len(x), 1)), [img], _settings(1))
+    assert np.isnan(plain.confidence[0]) and not plain.flagged[0]
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf])
+def test_an_unreadable_detector_output_is_flagged_and_replaced_by_the_whole_image(bad):
+    from satpose.inference.pipeline import detect
+
+    img = to_float(_scene(320, 200, (150, 90, 173, 105))[0])
+    for passes in (0, 1):
+        d = detect(_with_confidence(0.9, box=(bad, 0.4, 0.6, 0.6)), [img], _settings(passes))
+        assert d.flagged[0]
+        np.testing.assert_array_equal(d.box[0], [-0.5, -0.5, 319.5, 199.5])
+    empty = detect(_with_confidence(0.9, box=(0.6, 0.4, 0.6, 0.6)), [img], _settings(0))
+    assert empty.flagged[0]
+    with pytest.raises(SatposeError, match="detector output of shape"):
+        detect(lambda x: np.zeros((len(x), 3)), [img], _settings(0))
+
+
+def test_predict_json_reports_the_confidence_and_flags_a_blank_image(tmp_path):
+    """An image without a spacecraft (the stand-in detector's confidence is its
+    input's contrast) is flagged in predict's JSON, never an error; a detector
+    without a confidence writes null."""
+    import json
+
+    from satpose.geometry import Camera
+    from satpose.inference.pipeline import Backend, Pipeline
+    from satpose.inference.predict import Predictor, write_predictions
+
+    def contrast_detector(x: np.ndarray) -> np.ndarray:
+        conf = np.clip(x.max(axis=(1, 2, 3)) - x.mean(axis=(1, 2, 3)), 0, 1)
+        return np.column_stack([np.tile([0.4, 0.4, 0.6, 0.6], (len(x), 1)), conf])
+
+    def pose(x: np.ndarray) -> dict[str, np.ndarray]:
+        n = len(x)
+        return {"t": np.tile([0.0, 0.0, 2.0], (n, 1)), "q": np.tile([1.0, 0, 0, 0], (n, 1))}
+
+    cam = Camera(400.0, 400.0, 159.5, 99.5, 320, 200)
+    scene = _scene(320, 200, (150, 90, 173, 105))[0]
+    blank = np.full((200, 320), 3, np.uint8)
+    for det, confs, flags in (
+        (
+            contrast_detector,
+            [pytest.approx(1.0, abs=0.05), pytest.approx(0.0, abs=1e-6)],
+            [False, True],
+        ),
+        (lambda x: contrast_detector(x)[:, :4], [None, None], [False, False]),
+    ):
+        pipe = Pipeline(Backend(det, pose), _settings(1))
+        preds = Predictor(pipe, cam).predict([scene, blank])
+        for p, name in zip(preds, ("a.png", "b.png"), strict=True):
+            p.filename = name
+        write_predictions(tmp_path / "out", preds, cam)
+        doc = json.loads((tmp_path / "out.json").read_text())
+        assert [p["confidence"] for p in doc["predictions"]] == confs
+        assert [p["flagged"] for p in doc["predictions"]] == flags
+        assert all(np.isfinite(p["q"]).all() for p in doc["predictions"])
