@@ -22,15 +22,9 @@ from collections import OrderedDict
 
 import numpy as np
 
-from satpose.geometry import Camera, backproject, matrix_from_quat, project_camera_points
-from satpose.render import shaders, textures
-from satpose.render.layers import (
-    BACKGROUND_DEPTH,
-    MASK_COVERAGE,
-    SAMPLES,
-    RenderLayers,
-    keypoint_visibility,
-)
+from satpose.geometry import Camera, matrix_from_quat
+from satpose.render import distortion, shaders, textures
+from satpose.render.layers import BACKGROUND_DEPTH, SAMPLES, RenderLayers, keypoint_visibility
 from satpose.render.mesh import Mesh, tango_mesh
 from satpose.render.scene import EARTH_RADIUS_KM, SceneParams
 from satpose.tango import BOUNDING_RADIUS
@@ -40,10 +34,6 @@ SHADOW_SIZE = 2048  # largest shadow map (texels a side)
 MIN_SHADOW = 256
 SHADOW_TEXELS_PER_PIXEL = 1.0  # shadow texels per image pixel across the spacecraft
 MIN_ROD_PX = 0.6  # rods are drawn at least this radius (pixels), dimmed to match
-#: Earth textures: lattice cells of their first layer per Earth radius (land; fine
-#: clouds) and a fixed turn of each so that they do not line up.
-EARTH_SCALES = (2.5, 70.0)
-EARTH_TURNS = (0.0, 2.3)
 _WINDOW_CACHE = 6  # multisampled framebuffers kept (one per rounded window side)
 
 
@@ -59,37 +49,6 @@ def _sun_frame(sun: np.ndarray) -> np.ndarray:
     x /= np.linalg.norm(x)
     y = np.cross(s, x)
     return np.stack([x, y, s])
-
-
-def earth_chart(direction: np.ndarray, rotation: np.ndarray) -> dict[str, np.ndarray]:
-    """Uniforms placing the Earth's texture bank: the stereographic chart about the
-    point below the camera (axes north and east) and, per layer, the matrix and
-    offset from chart to texture coordinates (the offsets follow the point's
-    latitude and longitude, so each image sees another part of the bank)."""
-    c = -np.asarray(direction, dtype=np.float64)
-    c /= np.linalg.norm(c)
-    axis = rotation[:, 2]  # the Earth's rotation axis, camera frame
-    a = axis - np.dot(axis, c) * c
-    if np.linalg.norm(a) < 1e-6:  # straight above a pole
-        a = rotation[:, 0] - np.dot(rotation[:, 0], c) * c
-    a /= np.linalg.norm(a)
-    b = np.cross(c, a)
-    fixed = rotation.T @ c
-    lon, lat = np.arctan2(fixed[1], fixed[0]), np.arcsin(np.clip(fixed[2], -1.0, 1.0))
-    m, o = [], []
-    for k, (scale, turn) in enumerate(zip(EARTH_SCALES, EARTH_TURNS, strict=True)):
-        f = scale / textures.EARTH_CELLS
-        cs, sn = np.cos(turn), np.sin(turn)
-        m.append([f * cs, -f * sn, f * sn, f * cs])
-        o.append([f * lon * np.cos(lat) + 0.37 * k, f * lat + 0.61 * k])
-    return {
-        "chart_c": c,
-        "chart_a": a,
-        "chart_b": b,
-        "earth_axis": axis,
-        "layer_m": np.array(m),
-        "layer_o": np.array(o),
-    }
 
 
 class Renderer:
@@ -121,12 +80,14 @@ class Renderer:
         from satpose.render.camera_effects import EffectsWork
 
         self.work = EffectsWork()  # scratch arrays of the camera effects, per renderer
-        self._pinhole, self._maps = self._plan(camera)
+        self._pinhole, self._maps = distortion.pinhole_plan(camera)
         # The sky (Earth) is smooth: rendered at half resolution for large images.
         self._sky_scale = 2 if camera.width >= 960 else 1
         self._setup_programs()
         self._setup_targets()
-        self._sky_maps = self._low_maps() if self._maps is not None else None
+        self._sky_maps = (
+            None if self._maps is None else distortion.low_maps(self._maps, self._sky_scale)
+        )
         self._points = np.unique(self.mesh.vertices, axis=0)
 
     # -- set-up -------------------------------------------------------------------------
@@ -190,45 +151,6 @@ class Renderer:
             tex.repeat_x = tex.repeat_y = False
             self._shadows[size] = (tex, self.ctx.framebuffer(depth_attachment=tex))
         return self._shadows[size]
-
-    @staticmethod
-    def _plan(camera: Camera) -> tuple[Camera, tuple[np.ndarray, np.ndarray] | None]:
-        """The pinhole camera to rasterise with, and the remap from it to ``camera``.
-
-        Without distortion the pinhole is the camera itself. With distortion it is a
-        pinhole with the same focal lengths whose image covers the undistorted
-        footprint of every output pixel; ``map_x, map_y`` hold, per output pixel,
-        the pinhole pixel that sees the same ray (exact inverse of the distortion).
-        """
-        if not camera.has_distortion:
-            return camera, None
-        w, h = camera.width, camera.height
-        uu, vv = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
-        xy = backproject(np.stack([uu, vv], -1), np.ones((h, w)), camera)[..., :2]
-        x0, y0 = xy[..., 0].min(), xy[..., 1].min()
-        x1, y1 = xy[..., 0].max(), xy[..., 1].max()
-        cx = -camera.fx * x0 + 2.0
-        cy = -camera.fy * y0 + 2.0
-        pw = int(np.ceil(camera.fx * (x1 - x0))) + 5
-        ph = int(np.ceil(camera.fy * (y1 - y0))) + 5
-        pinhole = Camera(camera.fx, camera.fy, float(cx), float(cy), pw, ph)
-        map_x = (camera.fx * xy[..., 0] + cx).astype(np.float32)
-        map_y = (camera.fy * xy[..., 1] + cy).astype(np.float32)
-        return pinhole, (map_x, map_y)
-
-    def _low_maps(self) -> tuple[np.ndarray, np.ndarray]:
-        """The distortion remap at the sky's resolution: per low-resolution output
-        pixel, the low-resolution pinhole pixel that sees the same ray."""
-        import cv2
-
-        s = self._sky_scale
-        w, h = -(-self.camera.width // s), -(-self.camera.height // s)
-        out = []
-        for m in self._maps:
-            full = np.pad(m, ((0, h * s - m.shape[0]), (0, w * s - m.shape[1])), mode="edge")
-            low = cv2.resize(full, (w, h), interpolation=cv2.INTER_LINEAR) if s > 1 else full
-            out.append(((low + 0.5) / s - 0.5).astype(np.float32))
-        return out[0], out[1]
 
     # -- targets ------------------------------------------------------------------------
     def _targets(self, w: int, h: int):
@@ -303,7 +225,7 @@ class Renderer:
         ep["K"].value = (cam.fx / s, cam.fy / s, (cam.cx + 0.5) / s - 0.5, (cam.cy + 0.5) / s - 0.5)
         dist = (EARTH_RADIUS_KM + e.altitude_km) / EARTH_RADIUS_KM
         ep["earth_centre"].value = tuple(np.asarray(e.direction) * dist)
-        chart = earth_chart(np.asarray(e.direction), np.asarray(e.rotation).reshape(3, 3))
+        chart = textures.earth_chart(np.asarray(e.direction), np.asarray(e.rotation).reshape(3, 3))
         for name, value in chart.items():
             ep[name].write(np.ascontiguousarray(value, dtype=np.float32).tobytes())
         ep["sun"].value = tuple(sun)
@@ -395,50 +317,14 @@ class Renderer:
         """The spacecraft's window, radiance, coverage and depth from pinhole to output
         pixels, through the inverse distortion (without one: unchanged, and the depth
         left as ``zsum``)."""
-        import cv2
-
         if self._maps is None:
             return window, rad, cov, None
+        out = distortion.output_window(window, self._pinhole, self.camera)
+        if out is None:
+            return None, None, None, None
         z_ref = np.float32(self._prog["z_ref"].value)
         depth = np.where(cov > 0, z_ref + zsum / np.maximum(cov, 1e-6), BACKGROUND_DEPTH)
-        x0, y0, x1, y1 = window
-        # the window's outline, seen through the distortion, bounds the output window
-        t = np.linspace(0.0, 1.0, 64)
-        u = np.concatenate(
-            [x0 + t * (x1 - x0), np.full(64, x1), x1 - t * (x1 - x0), np.full(64, x0)]
-        )
-        v = np.concatenate(
-            [np.full(64, y0), y0 + t * (y1 - y0), np.full(64, y1), y1 - t * (y1 - y0)]
-        )
-        pin, cam = self._pinhole, self.camera
-        rays = np.stack(
-            [(u - 0.5 - pin.cx) / pin.fx, (v - 0.5 - pin.cy) / pin.fy, np.ones_like(u)], -1
-        )
-        uv, ok = project_camera_points(rays, cam)
-        if not ok.any():
-            return None, None, None, None
-        ox0 = max(int(np.floor(np.nanmin(uv[ok, 0]))) - 2, 0)
-        oy0 = max(int(np.floor(np.nanmin(uv[ok, 1]))) - 2, 0)
-        ox1 = min(int(np.ceil(np.nanmax(uv[ok, 0]))) + 3, cam.width)
-        oy1 = min(int(np.ceil(np.nanmax(uv[ok, 1]))) + 3, cam.height)
-        if ox0 >= ox1 or oy0 >= oy1:
-            return None, None, None, None
-        mx = self._maps[0][oy0:oy1, ox0:ox1] - np.float32(x0)
-        my = self._maps[1][oy0:oy1, ox0:ox1] - np.float32(y0)
-        lin = cv2.remap(
-            np.dstack([rad, cov]), mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT
-        )
-        d = cv2.remap(
-            depth.astype(np.float32),
-            mx,
-            my,
-            cv2.INTER_NEAREST,
-            borderMode=cv2.BORDER_CONSTANT,
-            borderValue=BACKGROUND_DEPTH,
-        )
-        rad, cov = np.ascontiguousarray(lin[..., 0]), np.ascontiguousarray(lin[..., 1])
-        d = np.where(cov >= MASK_COVERAGE, d, BACKGROUND_DEPTH).astype(np.float32)
-        return (ox0, oy0, ox1, oy1), rad, cov, d
+        return out, *distortion.remap_window(self._maps, window, out, rad, cov, depth)
 
     def layers(self, q: np.ndarray, r: np.ndarray, scene: SceneParams) -> RenderLayers:
         """Linear layers of the pose ``(q, r)`` under ``scene``, in ``self.camera``."""

@@ -30,6 +30,10 @@ EARTH_BANK = (
 #: Foil wrinkles: side (texels), lattice cells per period of the two octaves (9 and
 #: 27 cells per metre over a period of 16/9 m, larger than the spacecraft), and the
 #: spread of the 3-D noise on the body's faces.
+#: The chart: lattice cells of each Earth texture's first layer per Earth radius
+#: (land; fine clouds), and a fixed turn of each so that they do not line up.
+EARTH_SCALES = (2.5, 70.0)
+EARTH_TURNS = (0.0, 2.3)
 CRINKLE_SIZE = 512
 CRINKLE_CELLS = (16, 48)
 CRINKLE_PERIOD_M = 16.0 / 9.0
@@ -92,4 +96,35 @@ def crinkle_map() -> np.ndarray:
     return np.stack([*out, np.zeros_like(out[0])], axis=-1)
 
 
-__all__ = ["crinkle_map", "earth_bank", "fbm", "value_noise"]
+def earth_chart(direction: np.ndarray, rotation: np.ndarray) -> dict[str, np.ndarray]:
+    """Uniforms placing the Earth's texture bank: the stereographic chart about the
+    point below the camera (axes north and east) and, per layer, the matrix and
+    offset from chart to texture coordinates (the offsets follow the point's
+    latitude and longitude, so each image sees another part of the bank)."""
+    c = -np.asarray(direction, dtype=np.float64)
+    c /= np.linalg.norm(c)
+    axis = rotation[:, 2]  # the Earth's rotation axis, camera frame
+    a = axis - np.dot(axis, c) * c
+    if np.linalg.norm(a) < 1e-6:  # straight above a pole
+        a = rotation[:, 0] - np.dot(rotation[:, 0], c) * c
+    a /= np.linalg.norm(a)
+    b = np.cross(c, a)
+    fixed = rotation.T @ c
+    lon, lat = np.arctan2(fixed[1], fixed[0]), np.arcsin(np.clip(fixed[2], -1.0, 1.0))
+    m, o = [], []
+    for k, (scale, turn) in enumerate(zip(EARTH_SCALES, EARTH_TURNS, strict=True)):
+        f = scale / EARTH_CELLS
+        cs, sn = np.cos(turn), np.sin(turn)
+        m.append([f * cs, -f * sn, f * sn, f * cs])
+        o.append([f * lon * np.cos(lat) + 0.37 * k, f * lat + 0.61 * k])
+    return {
+        "chart_c": c,
+        "chart_a": a,
+        "chart_b": b,
+        "earth_axis": axis,
+        "layer_m": np.array(m),
+        "layer_o": np.array(o),
+    }
+
+
+__all__ = ["crinkle_map", "earth_bank", "earth_chart", "fbm", "value_noise"]

@@ -197,7 +197,7 @@ def test_noise_textures_are_periodic_standardised_and_fixed():
 
 def test_earth_chart_is_about_the_point_below_the_camera():
     from satpose.geometry import matrix_from_quat, random_quaternions
-    from satpose.render.renderer import earth_chart
+    from satpose.render.textures import earth_chart
 
     rot = matrix_from_quat(random_quaternions(1, np.random.default_rng(2))[0])
     d = np.array([0.3, -0.2, 0.93])
