@@ -36,7 +36,8 @@ def command(
     ] = False,
 ) -> None:
     """Run detector + crop + pose on a split of DATA, print Table II with the SPEED 2019
-    and SPEED+ scores, and write per_image.csv and metrics.json.
+    and SPEED+ scores (and IoU and errors by background and by object size), and
+    write per_image.csv and metrics.json.
 
     Every image is checked first. An unusable one (missing, not an image, damaged,
     truncated, another aspect ratio) is listed on stderr and in metrics.json's
@@ -45,7 +46,7 @@ def command(
     over the other images. Exit code: 0 every image scored, 1 some failed, 2 none
     usable or bad arguments (and with --strict, any unusable image)."""
     from satpose.evaluation.evaluate import evaluate_run
-    from satpose.metrics import PAPER_TABLE2, format_table2
+    from satpose.metrics import PAPER_TABLE2, format_groups, format_table2
     from satpose.metrics.table2 import SCORE_DECIMALS, format_number
 
     res = evaluate_run(
@@ -62,6 +63,9 @@ def command(
     for name, why in res.failed.items():
         typer.echo(f"failed: {name}: {why}", err=True)
     typer.echo(format_table2(res.summary, compare=PAPER_TABLE2))
+    groups = format_groups(res.summary)
+    if groups:
+        typer.echo(f"\nBy background and by object size:\n{groups}")
     if res.failed:
         r = res.summary["readable"]
         typer.echo(

@@ -61,8 +61,10 @@ def evaluate_labels(
 
     Returns ``(summary, rows)``: :func:`satpose.metrics.summarize` of the
     :func:`satpose.metrics.per_image_table` rows, plus ``mean_iou_coarse`` (mean IoU
-    of the detector's first, whole-image pass alone, None without boxes) and
-    ``mean_ms_per_image`` (detector + pose wall time).
+    of the detector's first, whole-image pass alone, None without boxes),
+    ``mean_ms_per_image`` (detector + pose wall time), ``n_flagged`` (images whose
+    detection is flagged) and the summaries per background and per object size
+    (:func:`group_summaries`).
     """
     from tqdm.auto import tqdm
 
@@ -73,7 +75,7 @@ def evaluate_labels(
     bs = batch_size or (int(cfg.data.batch_size) if cfg is not None else 16)
     modes = [m.training for m in modules]
     keys = ("q", "r", "box", "box_coarse", "det_ms", "pose_ms")
-    parts: dict[str, list] = {k: [] for k in (*keys, "gt", "method")}
+    parts: dict[str, list] = {k: [] for k in (*keys, "gt", "method", "width", "flagged")}
     per_method: dict[str, list] = {}
     try:
         for m in modules:
@@ -89,6 +91,8 @@ def evaluate_labels(
                 for name, pose in res.get("poses", {}).items():
                     per_method.setdefault(name, []).append(pose)
                 parts["gt"].append(true_boxes(chunk, imgs, camera))
+                parts["width"].append(np.array([im.shape[1] for im in imgs], float))
+                parts["flagged"].append(np.asarray(res.get("flagged", np.zeros(len(chunk), bool))))
                 bar.update(len(chunk))
     finally:
         for m, mode in zip(modules, modes, strict=True):
@@ -119,4 +123,18 @@ def evaluate_labels(
     iou0 = bbox_iou(cat["box_coarse"], cat["gt"])
     summary["mean_iou_coarse"] = float(np.nanmean(iou0)) if np.isfinite(iou0).any() else None
     summary["mean_ms_per_image"] = float(np.mean(cat["det_ms"] + cat["pose_ms"]))
+    summary["n_flagged"] = int(cat["flagged"].sum())
+    summary |= group_summaries(rows, labels, cat["gt"], cat["width"])
     return summary, rows
+
+
+def group_summaries(rows, labels: Sequence, box_gt: np.ndarray, widths: np.ndarray) -> dict:
+    """``by_background`` (the labels' ``background``, where they record one) and
+    ``by_size`` (:func:`satpose.metrics.size_classes`) summaries of the rows."""
+    from satpose.metrics import size_classes, summarize_groups
+
+    groups = {"size": size_classes(box_gt, widths)}
+    bg = [str(lb.extra.get("background") or "") for lb in labels]
+    if any(bg):
+        groups = {"background": bg, **groups}
+    return summarize_groups(rows, groups)

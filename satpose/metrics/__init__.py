@@ -21,13 +21,21 @@ from satpose.metrics.pose_error import (
     speed_scores_per_image,
     translation_error_m,
 )
-from satpose.metrics.summary import summarize, summarize_by
+from satpose.metrics.summary import (
+    SIZE_CLASSES,
+    size_classes,
+    summarize,
+    summarize_by,
+    summarize_groups,
+)
 from satpose.metrics.table2 import (
     PAPER_TABLE2,
     TABLE2_COLUMNS,
     TABLE2_HEADER,
+    format_groups,
     format_number,
     format_table2,
+    group_rows,
     table2_rows,
     table2_text,
 )
@@ -41,10 +49,13 @@ __all__ = [
     "TABLE2_COLUMNS",
     "TABLE2_HEADER",
     "TEXT_COLUMNS",
+    "SIZE_CLASSES",
     "PerImage",
     "bbox_iou",
+    "format_groups",
     "format_number",
     "format_table2",
+    "group_rows",
     "per_image_table",
     "read_per_image_csv",
     "relative_translation_error",
@@ -53,7 +64,9 @@ __all__ = [
     "speed_score",
     "speed_scores_per_image",
     "summarize",
+    "size_classes",
     "summarize_by",
+    "summarize_groups",
     "table2_rows",
     "table2_text",
     "translation_error_m",

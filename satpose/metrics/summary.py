@@ -1,6 +1,7 @@
 """The summary of a per-image table (the ``metrics.json`` layout of
 ``docs/architecture.md``): Table II statistics, the SPEED and SPEED+ scores, and the
-same per group of rows (:func:`summarize_by`)."""
+same per group of rows (:func:`summarize_by`, :func:`summarize_groups`: by background,
+by object size)."""
 
 from __future__ import annotations
 
@@ -63,6 +64,8 @@ def summarize(per_image: Table, *, split: str = "", dataset: str = "") -> dict[s
         # attitude more than 90 deg off: a flip (e.g. the Tango body's near half-turn
         # symmetry about its z axis), the share of images
         "share_rot_over_90": pose(lambda e: np.mean(e > 90.0), "e_rot_deg"),
+        # boxes with IoU under 0.5 (missed or far off), the share of images with a box
+        "share_iou_under_half": _stat(lambda x: np.mean(x < 0.5), t["iou"], skip_nan=True),
         "split": split,
         "dataset": dataset,
     }
@@ -78,3 +81,39 @@ def summarize_by(
     values = t[column]
     groups = [v for v in dict.fromkeys(values.tolist()) if v == v]  # v != v: NaN
     return {v: summarize(t.select(values == v), split=split, dataset=dataset) for v in groups}
+
+
+#: Object size classes: the true box's larger side as a fraction of the image's width
+#: (upper bounds, the last open); e.g. under 96, 96-192, 192-384, over 384 px at 960 px.
+SIZE_CLASSES: tuple[tuple[str, float], ...] = (
+    ("small", 0.1),
+    ("medium", 0.2),
+    ("large", 0.4),
+    ("very large", np.inf),
+)
+
+
+def size_classes(box_gt: np.ndarray, image_width: np.ndarray | float) -> np.ndarray:
+    """The :data:`SIZE_CLASSES` name of each true box ``(N, 4)`` (``""`` without a
+    box), its larger side divided by its image's width."""
+    b = np.asarray(box_gt, dtype=np.float64).reshape(-1, 4)
+    side = np.maximum(b[:, 2] - b[:, 0], b[:, 3] - b[:, 1]) / np.asarray(image_width, float)
+    names = np.array([name for name, _ in SIZE_CLASSES])
+    idx = np.searchsorted([hi for _, hi in SIZE_CLASSES], side, side="right")
+    return np.where(np.isfinite(side), names[np.minimum(idx, len(names) - 1)], "")
+
+
+def summarize_groups(
+    per_image: Table, groups: Mapping[str, Sequence[str]], **kw: str
+) -> dict[str, dict[str, dict[str, Any]]]:
+    """``{"by_<name>": {value: summary}}`` for each grouping of ``groups`` (a name and
+    one text value per row, e.g. ``{"background": ["black", "earth", ...]}``); rows
+    whose value is empty belong to no group. ``kw``: ``split`` and ``dataset``."""
+    t = PerImage.of(per_image)
+    out = {}
+    for name, values in groups.items():
+        v = np.asarray(values, dtype=str)
+        keep = v != ""
+        sub = PerImage({**t.select(keep).columns, name: v[keep]})
+        out[f"by_{name}"] = summarize_by(sub, name, **kw) if len(sub) else {}
+    return out

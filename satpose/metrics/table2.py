@@ -1,10 +1,11 @@
 """The paper's Table II (mean / median IoU, rotation and translation error): its
-columns, the paper's published rows, and the text forms of a summary's Table II."""
+columns, the paper's published rows, and the text forms of a summary's Table II and
+of its groups (by background, by object size)."""
 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from typing import Any, NamedTuple
 
 
@@ -104,3 +105,38 @@ def table2_text(summary: Mapping[str, Any]) -> str:
         ("SPEED+ score", format_number(summary.get("speedplus_score"), SCORE_DECIMALS)),
     ]
     return "\n".join(f"  {name:<30} {value:>10}" for name, value in items)
+
+
+#: Columns of :func:`format_groups`: (header, summary -> value, decimals).
+GROUP_COLUMNS: tuple[tuple[str, Callable[[Mapping[str, Any]], Any], int], ...] = (
+    ("n", lambda s: s.get("n"), 0),
+    ("Mean IoU", lambda s: s["table2"].get("mean_iou"), 4),
+    ("Median IoU", lambda s: s["table2"].get("median_iou"), 4),
+    ("IoU < 0.5", lambda s: s.get("share_iou_under_half"), 3),
+    ("Median e_R (deg)", lambda s: s["table2"].get("median_rot_deg"), 4),
+    ("Median e_T (m)", lambda s: s["table2"].get("median_t_m"), 4),
+)
+
+
+def group_rows(summary: Mapping[str, Any]) -> list[tuple[str, ...]]:
+    """One row of cells (under ``("Images", *GROUP_COLUMNS headers)``) per group of
+    a summary's ``by_background`` and ``by_size`` (:func:`satpose.metrics.summarize_groups`)."""
+    rows = []
+    for key, what in (("by_background", "background"), ("by_size", "size")):
+        for name, sub in (summary.get(key) or {}).items():
+            cells = (format_number(get(sub), d) for _, get, d in GROUP_COLUMNS)
+            rows.append((f"{what} {name}", *cells))
+    return rows
+
+
+def format_groups(summary: Mapping[str, Any]) -> str:
+    """Plain-text table of :func:`group_rows` ("" when the summary has no groups)."""
+    rows = group_rows(summary)
+    if not rows:
+        return ""
+    headers = ("Images", *(h for h, _, _ in GROUP_COLUMNS))
+    widths = [max(len(r[i]) for r in [headers, *rows]) for i in range(len(headers))]
+    return "\n".join(
+        "  ".join(c.ljust(widths[i]) if i == 0 else c.rjust(widths[i]) for i, c in enumerate(r))
+        for r in [headers, tuple("-" * w for w in widths), *rows]
+    )

@@ -23,6 +23,7 @@ from satpose.report.render import Section, render_html, render_markdown
 from satpose.report.sections import (
     figure_sections,
     gallery_section,
+    groups_section,
     table2_section,
     training_section,
     tuning_section,
@@ -74,7 +75,8 @@ def build_report(
     out_dir = Path(out) if out is not None else run / "report"
 
     say("figures")
-    sections = [table2_section(metrics), *figure_sections(table)]
+    groups = groups_section(metrics)
+    sections = [table2_section(metrics), *([groups] if groups else []), *figure_sections(table)]
     say("gallery")
     evaluated = metrics.get("dataset") if isinstance(metrics.get("dataset"), str) else None
     shown_split = metrics.get("split", split_name)

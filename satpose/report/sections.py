@@ -11,8 +11,15 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from satpose.fileio import read_json
-from satpose.metrics import PAPER_TABLE2, TABLE2_HEADER, PerImage, format_number, table2_rows
-from satpose.metrics.table2 import SCORE_DECIMALS
+from satpose.metrics import (
+    PAPER_TABLE2,
+    SIZE_CLASSES,
+    TABLE2_HEADER,
+    PerImage,
+    format_number,
+    table2_rows,
+)
+from satpose.metrics.table2 import GROUP_COLUMNS, SCORE_DECIMALS, group_rows
 from satpose.report import figures as F
 from satpose.report.inputs import Locate, read_csv_table, read_history
 from satpose.report.render import RUN_ROW, Section
@@ -96,6 +103,23 @@ def table2_section(metrics: dict[str, Any]) -> Section:
         scores + " The paper's rows are its published numbers on SPEED, for reference; "
         "they are not comparable unless this run was evaluated on the same data.",
         (TABLE2_HEADER, rows),
+    )
+
+
+def groups_section(metrics: dict[str, Any]) -> Section | None:
+    """Table II's IoU (and median errors) by background and by object size; None when
+    ``metrics.json`` has no groups (runs evaluated before they were recorded)."""
+    rows = group_rows(metrics)
+    if not rows:
+        return None
+    bounds = ", ".join(f"{name} under {hi:g}" for name, hi in SIZE_CLASSES[:-1])
+    return Section(
+        "Detection by background and by object size",
+        "The same images as Table II, grouped: by the background each label records "
+        "(black sky or the Earth) and by the true box's larger side as a share of the "
+        f"image width ({bounds}, {SIZE_CLASSES[-1][0]} above). IoU < 0.5: the share of "
+        "images whose box is that far off.",
+        (("Images", *(h for h, _, _ in GROUP_COLUMNS)), rows),
     )
 
 

@@ -92,10 +92,12 @@ def test_summarize_hand_computed():
         "mean_t_rel",
         "median_t_rel",
         "share_rot_over_90",
+        "share_iou_under_half",
         "split",
         "dataset",
     }
     assert s["share_rot_over_90"] == 0.0  # 90 deg exactly is no flip
+    assert s["share_iou_under_half"] == pytest.approx(2 / 3)  # IoU 1/3 and 0.04
     assert s["n"] == 3 and s["split"] == "synthetic/validation" and s["dataset"] == "speedplus"
     t2 = s["table2"]
     assert t2["mean_iou"] == pytest.approx((1 / 3 + 1 + 0.04) / 3)
