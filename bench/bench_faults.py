@@ -284,8 +284,9 @@ def main() -> None:
             print(f"# {name}: {time.perf_counter() - t0:.0f} s", file=sys.stderr)
         print_fault_table(rows, args)
         if not args.no_inputs:
-            run_ref = base / "train-ref" if "train" in args.stages else None
-            print_input_table(bad_input_rows(base, data, run_ref, base / "tiny.yaml"))
+            if not (base / "train-ref").is_dir():  # the inputs need a trained run
+                stage("train", base, commands["train"], compares["train"], 0, rng)
+            print_input_table(bad_input_rows(base, data, base / "train-ref", base / "tiny.yaml"))
 
 
 def print_fault_table(rows: list[dict], args: argparse.Namespace) -> None:

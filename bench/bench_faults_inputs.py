@@ -2,7 +2,7 @@
 folders and storage URLs of each kind it tries, each run through the ``satpose``
 command, with the exit code and the first line of what it printed on stderr."""
 
-# ruff: noqa: E501  (the cases read as a table, one a line)
+# ruff: noqa: E501 (the cases read as a table, one a line)
 
 from __future__ import annotations
 
@@ -54,182 +54,87 @@ def _damage_images(data: Path) -> Path:
     return data / "synthetic" / "images"
 
 
-def _cases(base: Path, data: Path, run: Path | None, cfg: Path) -> list[tuple[str, str, list]]:
-    """(kind, what, satpose arguments); folders are prepared here."""
-    sat = [sys.executable, "-m", "satpose"]
-    bad_json = _copy(data, base / "in-json")
+def _cases(base: Path, data: Path, run: Path, cfg: Path) -> list[tuple[str, str, list]]:
+    """(kind, what, satpose arguments); the bad folders and files are made here."""
+    b = base
+    bad_json = _copy(data, b / "in-json")
     (bad_json / "synthetic" / "train.json").write_text('[{"filename": "img000000.jpg", ')
-    no_name = _copy(data, base / "in-noname")
+    no_name = _copy(data, b / "in-noname")
     (no_name / "synthetic" / "train.json").write_text('[{"q_vbs2tango_true": [1, 0, 0, 0]}]')
-    bad_images = _copy(data, base / "in-images")
+    bad_images = _copy(data, b / "in-images")
     folder = _damage_images(bad_images)
-    (base / "empty").mkdir()
-    (base / "bad.yaml").write_text("optim:\n  lrr: 0.1\n")
-    (base / "tune-bad.yaml").write_text("space: {}\n")
-    (base / "not-a-run").mkdir()
-    (base / "not-a-run" / "notes.txt").write_text("x")
-    out = ["--no-progress"]
-    cases = [
-        ("labels", "label file cut off (not JSON): validate", [*sat, "validate", bad_json]),
-        (
-            "labels",
-            "label file cut off (not JSON): train",
-            [*sat, "train", bad_json, "--out", base / "r1", "-c", cfg, *out],
-        ),  # fmt: skip
-        ("labels", "a row without a filename: validate", [*sat, "validate", no_name]),
-        (
-            "images",
-            "truncated JPEG + garbage JPEG: train",
-            [*sat, "train", bad_images, "--out", base / "r2", "-c", cfg, *out],
-        ),  # fmt: skip
-        (
-            "images",
-            "the same, --skip-bad-images",
-            [
-                *sat,
-                "train",
-                bad_images,
-                "--out",
-                base / "r3",
-                "-c",
-                cfg,
-                "--set",
-                "optim.epochs=1",
-                "--skip-bad-images",
-                *out,
-            ],
-        ),  # fmt: skip
-        (
-            "configs",
-            "unknown key in a training config",
-            [*sat, "train", data, "--out", base / "r4", "-c", base / "bad.yaml"],
-        ),  # fmt: skip
-        (
-            "configs",
-            "--set with a value of the wrong type",
-            [*sat, "train", data, "--out", base / "r5", "--set", "optim.epochs=many"],
-        ),  # fmt: skip
-        (
-            "configs",
-            "tune config with an empty search space",
-            [*sat, "tune", base / "tune-bad.yaml", "--study", "s", "--out", base / "t0"],
-        ),  # fmt: skip
-        (
-            "configs",
-            "storage URL with a password, unreachable",
-            [
-                *sat,
-                "tune",
-                base / "tune-bad.yaml",
-                "--study",
-                "s",
-                "--storage",
-                "postgresql://tuner:hunter2@127.0.0.1:1/db",
-            ],
-        ),  # fmt: skip
-        (
-            "run folders",
-            "predict from a folder that is not a run",
-            [
-                *sat,
-                "predict",
-                base / "not-a-run",
-                data / "lightbox" / "images",
-                "--out",
-                base / "p1",
-            ],
-        ),  # fmt: skip
-        (
-            "run folders",
-            "train into a folder that is not a run",
-            [*sat, "train", data, "--out", base / "not-a-run", "-c", cfg, *out],
-        ),  # fmt: skip
+    (b / "empty").mkdir()
+    (b / "bad.yaml").write_text("optim:\n  lrr: 0.1\n")
+    (b / "tune-bad.yaml").write_text("space: {}\n")
+    (b / "tune-ok.yaml").write_text(
+        "space: {a: {low: 0.0, high: 1.0}}\n"
+        "objective: {kind: python, target: satpose.tune.synthetic:quadratic}\n"
+    )
+    (b / "not-a-run").mkdir()
+    (b / "not-a-run" / "notes.txt").write_text("x")
+    tiny = ["-c", cfg, "--no-progress"]
+    url = "postgresql://tuner:hunter2@127.0.0.1:1/db"
+    # fmt: off
+    return [
+        ("labels", "label file cut off (not JSON): validate", ["validate", bad_json]),
+        ("labels", "the same: train", ["train", bad_json, "--out", b / "r1", *tiny]),
+        ("labels", "a row without a filename: validate", ["validate", no_name]),
+        ("images", "truncated + garbage JPEG: train", ["train", bad_images, "--out", b / "r2", *tiny]),
+        ("images", "the same, --skip-bad-images", ["train", bad_images, "--out", b / "r3", *tiny, "--set", "optim.epochs=1", "--skip-bad-images"]),
+        ("images", "the same, among good ones: predict", ["predict", run, folder, "--out", b / "p"]),
+        ("images", "the same, predict --strict", ["predict", run, folder, "--strict", "--out", b / "p"]),
+        ("images", "the same, in the split: evaluate", ["evaluate", run, bad_images, "--split", "train", "--out", b / "e1"]),
+        ("images", "folder holding no images: predict", ["predict", run, b / "empty", "--out", b / "p"]),
+        ("configs", "unknown key in a training config", ["train", data, "--out", b / "r4", "-c", b / "bad.yaml"]),
+        ("configs", "--set with a value of the wrong type", ["train", data, "--out", b / "r5", "--set", "optim.epochs=many"]),
+        ("configs", "tune config with an empty search space", ["tune", b / "tune-bad.yaml", "--study", "s", "--out", b / "t0"]),
+        ("configs", "storage URL with a password, unreachable", ["tune", b / "tune-ok.yaml", "--study", "s", "--out", b / "t1", "--storage", url]),
+        *_run_cases(b, data, run, cfg),
     ]
-    if run is not None:
-        cases += _run_cases(base, data, run, folder, cfg)
-    return cases
+    # fmt: on
 
 
-def _run_cases(base: Path, data: Path, run: Path, folder: Path, cfg: Path) -> list:
-    sat = [sys.executable, "-m", "satpose"]
-    no_pose = _copy(run, base / "run-nopose")
+def _run_cases(b: Path, data: Path, run: Path, cfg: Path) -> list[tuple[str, str, list]]:
+    no_pose = _copy(run, b / "run-nopose")
     (no_pose / "pose.safetensors").unlink()
-    cut = _copy(run, base / "run-cut")
+    cut = _copy(run, b / "run-cut")
     w = (cut / "pose.safetensors").read_bytes()
     (cut / "pose.safetensors").write_bytes(w[: len(w) // 3])
-    test = ["--out", base / "p"]
-    cases = [
-        (
-            "images",
-            "truncated + garbage JPEG among good ones: predict",
-            [*sat, "predict", run, folder, *test],
-        ),  # fmt: skip
-        ("images", "the same, --strict", [*sat, "predict", run, folder, "--strict", *test]),
-        (
-            "images",
-            "folder holding no images: predict",
-            [*sat, "predict", run, base / "empty", *test],
-        ),  # fmt: skip
-        (
-            "images",
-            "truncated + garbage JPEG in the split: evaluate",
-            [*sat, "evaluate", run, base / "in-images", "--split", "train", "--out", base / "e1"],
-        ),  # fmt: skip
-        (
-            "run folders",
-            "run without pose.safetensors: predict",
-            [*sat, "predict", no_pose, data / "lightbox" / "images", *test],
-        ),  # fmt: skip
-        (
-            "run folders",
-            "run with a truncated pose.safetensors: evaluate",
-            [*sat, "evaluate", cut, data, "--out", base / "e2"],
-        ),  # fmt: skip
-        (
-            "run folders",
-            "finished run, train again without --overwrite",
-            [*sat, "train", data, "--out", run, "-c", cfg, "--no-progress"],
-        ),  # fmt: skip
-        (
-            "run folders",
-            "run folder held by another training process",
-            [*sat, "train", data, "--out", base / "held", "-c", cfg, "--no-progress"],
-        ),  # fmt: skip
+    images, tiny = data / "lightbox" / "images", ["-c", cfg, "--no-progress"]
+    # fmt: off
+    return [
+        ("run folders", "predict from a folder that is not a run", ["predict", b / "not-a-run", images, "--out", b / "p1"]),
+        ("run folders", "train into a folder that is not a run", ["train", data, "--out", b / "not-a-run", *tiny]),
+        ("run folders", "run without pose.safetensors: predict", ["predict", no_pose, images, "--out", b / "p2"]),
+        ("run folders", "pose.safetensors cut to a third: evaluate", ["evaluate", cut, data, "--out", b / "e2"]),
+        ("run folders", "finished run, train again without --overwrite", ["train", data, "--out", run, *tiny]),
+        ("run folders", "run folder held by another training process", ["train", data, "--out", b / "held", *tiny]),
+        *_onnx_cases(b, run, images),
     ]
-    export = base / "export"
-    done = subprocess.run([*sat, "export", run, "--out", export], cwd=REPO, env=ENV, capture_output=True)  # fmt: skip
-    if done.returncode == 0:
-        cases += _onnx_cases(base, data, export)
-    return cases
+    # fmt: on
 
 
-def _onnx_cases(base: Path, data: Path, export: Path) -> list:
-    sat = [sys.executable, "-m", "satpose"]
-    images = data / "lightbox" / "images"
-    cut = _copy(export, base / "export-cut")
+def _onnx_cases(b: Path, run: Path, images: Path) -> list[tuple[str, str, list]]:
+    export = b / "export"
+    cmd = [sys.executable, "-m", "satpose", "export", str(run), "--onnx", str(export)]
+    done = subprocess.run(cmd, cwd=REPO, env=ENV, capture_output=True, text=True)
+    if done.returncode != 0:
+        raise RuntimeError(f"satpose export failed: {done.stderr[-800:]}")
+    cut = _copy(export, b / "export-cut")
     onnx = sorted(cut.glob("*.onnx"))[0]
     onnx.write_bytes(onnx.read_bytes()[:1000])
-    missing = _copy(export, base / "export-missing")
-    sorted(missing.glob("*.onnx"))[-1].unlink()
-    bad_info = _copy(export, base / "export-info")
+    missing = _copy(export, b / "export-missing")
+    gone = sorted(missing.glob("*.onnx"))[-1]
+    gone.unlink()
+    bad_info = _copy(export, b / "export-info")
     (bad_info / "satpose_export.json").write_text("{")
+    # fmt: off
     return [
-        (
-            "ONNX folders",
-            f"{onnx.name} cut to 1000 bytes: predict",
-            [*sat, "predict", cut, images, "--out", base / "o1"],
-        ),  # fmt: skip
-        (
-            "ONNX folders",
-            "an .onnx file missing: predict",
-            [*sat, "predict", missing, images, "--out", base / "o2"],
-        ),  # fmt: skip
-        (
-            "ONNX folders",
-            "satpose_export.json not JSON: predict",
-            [*sat, "predict", bad_info, images, "--out", base / "o3"],
-        ),  # fmt: skip
+        ("ONNX folders", f"{onnx.name} cut to 1000 bytes: predict", ["predict", cut, images, "--out", b / "o1"]),
+        ("ONNX folders", f"{gone.name} missing: predict", ["predict", missing, images, "--out", b / "o2"]),
+        ("ONNX folders", "satpose_export.json not JSON: predict", ["predict", bad_info, images, "--out", b / "o3"]),
     ]
+    # fmt: on
 
 
 def _held(base: Path) -> Callable[[], None]:
@@ -242,16 +147,15 @@ def _held(base: Path) -> Callable[[], None]:
     return lambda: (os.kill(proc.pid, signal.SIGKILL), proc.wait())
 
 
-def bad_input_rows(
-    base: Path, data: Path, run: Path | None, cfg: Path
-) -> list[tuple[str, str, int, str]]:
+def bad_input_rows(base: Path, data: Path, run: Path, cfg: Path) -> list[tuple[str, str, int, str]]:
     """Every case's (kind, input, exit code, message)."""
     rows = []
     stop = _held(base)
     try:
-        for kind, what, cmd in _cases(base, data, run, cfg):
+        for kind, what, args in _cases(base, data, run, cfg):
+            cmd = [sys.executable, "-m", "satpose", *map(str, args)]
             proc = subprocess.run(
-                list(map(str, cmd)), cwd=REPO, env=ENV, capture_output=True, text=True, timeout=600
+                cmd, cwd=REPO, env=ENV, capture_output=True, text=True, timeout=600
             )
             rows.append((kind, what, proc.returncode, _message(proc, base)))
     finally:
