@@ -13,7 +13,6 @@ import pytest
 pytest.importorskip("torch")
 pytest.importorskip("timm")
 
-from satpose.data.example import write_example_dataset  # noqa: E402
 from satpose.errors import SatposeError  # noqa: E402
 from satpose.metrics import (  # noqa: E402
     PER_IMAGE_COLUMNS,
@@ -39,16 +38,8 @@ TABLE2_KEYS = {"mean_iou", "median_iou", "mean_rot_deg", "median_rot_deg", "mean
 
 
 @pytest.fixture(scope="module")
-def trained(tmp_path_factory, tiny_config):
-    from satpose.training.api import train
-
-    base = tmp_path_factory.mktemp("eval")
-    data = write_example_dataset(
-        base / "ds", layout="speedplus", n_train=4, n_test=3, size=(128, 80)
-    )
-    run = base / "run"
-    train(data, run, tiny_config(**{"optim.epochs": 1}), progress=False)
-    return data, run
+def trained(tiny_run):
+    return tiny_run
 
 
 def test_evaluate_writes_documented_layouts(trained, tmp_path):
