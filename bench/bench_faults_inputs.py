@@ -26,18 +26,18 @@ HOLD = (
 
 
 def _message(proc: subprocess.CompletedProcess, base: Path) -> str:
-    """The first error or failure line (with how many more lines it had), paths shown
-    relative to the bench folder."""
-    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
-    first = next((ln for ln in lines if ln.startswith(("error:", "failed:"))), None)
-    if first is None:
-        out = [ln for ln in proc.stdout.splitlines() if ln.strip()]
-        first = out[-1] if out else (lines[-1] if lines else "")
-        rest = 0
+    """The first error or failure line (with how many more lines there were), else the
+    first note on stderr and the output's first and last lines; paths shown relative
+    to the bench folder."""
+    err = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    out = [ln for ln in proc.stdout.splitlines() if ln.strip()]
+    first = next((ln for ln in err if ln.startswith(("error:", "failed:"))), None)
+    if first is not None:
+        rest = len(err) - err.index(first) - 1
+        text = first + (f" (+{rest} lines)" if rest else "")
     else:
-        rest = len(lines) - lines.index(first) - 1
-    text = first.replace(str(base) + "/", "").replace(str(base), ".")
-    return text[:220] + (f" (+{rest} lines)" if rest else "")
+        text = " / ".join(dict.fromkeys([*err[:1], *out[:1], *out[-1:]]))
+    return text.replace(str(base) + "/", "").replace(str(base), ".")[:300]
 
 
 def _copy(src: Path, dst: Path) -> Path:
