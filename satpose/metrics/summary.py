@@ -108,12 +108,17 @@ def summarize_groups(
 ) -> dict[str, dict[str, dict[str, Any]]]:
     """``{"by_<name>": {value: summary}}`` for each grouping of ``groups`` (a name and
     one text value per row, e.g. ``{"background": ["black", "earth", ...]}``); rows
-    whose value is empty belong to no group. ``kw``: ``split`` and ``dataset``."""
+    whose value is empty belong to no group; groups in the order of
+    :data:`SIZE_CLASSES`, other values sorted. ``kw``: ``split`` and ``dataset``."""
     t = PerImage.of(per_image)
+    sizes = [name for name, _ in SIZE_CLASSES]
     out = {}
     for name, values in groups.items():
         v = np.asarray(values, dtype=str)
         keep = v != ""
         sub = PerImage({**t.select(keep).columns, name: v[keep]})
-        out[f"by_{name}"] = summarize_by(sub, name, **kw) if len(sub) else {}
+        by = summarize_by(sub, name, **kw) if len(sub) else {}
+        # size classes from small to large, any other values alphabetically
+        rank = {k: (sizes.index(k) if k in sizes else len(sizes), k) for k in by}
+        out[f"by_{name}"] = {k: by[k] for k in sorted(by, key=rank.__getitem__)}
     return out

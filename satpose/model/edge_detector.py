@@ -95,7 +95,8 @@ class EdgeDetector(nn.Module):
         self.lateral = nn.ModuleList(nn.Conv2d(ci, c, 1) for ci in chans)
         self.tower = nn.Sequential(ConvBNAct(c, c), ConvBNAct(c, c))
         self.head = nn.Conv2d(c, 4, 1)
-        # a zero head starts every distribution uniform: the box is the whole input
+        # a zero head starts every distribution uniform (all four edges at the centre):
+        # the divergence term of the loss pulls each to its side from the first step
         nn.init.zeros_(self.head.weight)
         nn.init.zeros_(self.head.bias)
 

@@ -38,6 +38,8 @@ def test_group_summaries_are_the_summaries_of_the_groups_rows():
     out = summarize_groups(rows, {"background": bg, "size": size_classes(gt, 200)})
     assert set(out) == {"by_background", "by_size"}
     assert list(out["by_background"]) == ["black", "earth"]
+    order = summarize_groups(rows, {"size": ["large", "small", "very large", "small"]})
+    assert list(order["by_size"]) == ["small", "large", "very large"]
     black = out["by_background"]["black"]
     assert black == summarize([rows[0], rows[2]])
     assert out["by_background"]["earth"]["table2"]["mean_iou"] == pytest.approx(1 / 3)
