@@ -9,7 +9,10 @@ import typer
 
 
 def command(
-    run: Annotated[Path, typer.Argument(help="Run folder from `satpose train`.")],
+    run: Annotated[
+        Path,
+        typer.Argument(help="Run folder from `satpose train`, or a shipped model's name."),
+    ],
     data: Annotated[Path, typer.Argument(help="Dataset folder with a labelled split.")],
     split: Annotated[
         str | None,

@@ -12,8 +12,9 @@ def command(
     run: Annotated[
         Path,
         typer.Argument(
-            help="Run folder from `satpose train`, or an export folder from `satpose export` "
-            "(then runs on ONNX Runtime, without torch)."
+            help="Run folder from `satpose train`, a shipped model's name (`satpose models`, "
+            "e.g. tango-quick), or an export folder from `satpose export` (then runs on "
+            "ONNX Runtime, without torch)."
         ),
     ],
     images: Annotated[list[Path], typer.Argument(help="Image files and/or folders of images.")],

@@ -36,6 +36,13 @@ def command(
     device: Annotated[
         str | None, typer.Option(help="auto, cpu or cuda (default: the config's).")
     ] = None,
+    weights: Annotated[
+        str | None,
+        typer.Option(
+            help="Start from these networks instead of random weights: a run folder or a "
+            "shipped model's name (`satpose models`), e.g. tango-quick.",
+        ),
+    ] = None,
     progress: Annotated[bool, typer.Option("--progress/--no-progress")] = True,
     skip_bad_images: Annotated[
         bool,
@@ -56,6 +63,11 @@ def command(
     overrides = parse_set(set_ or [])
     if device is not None:
         overrides["runtime.device"] = device
+    if weights is not None:
+        from satpose.zoo import resolve_run
+
+        resolve_run(weights)  # a clear error now rather than after the data checks
+        overrides["weights"] = weights
     cfg = resolve_config(preset, config, overrides)
     configure_process(cfg)
     res = train(

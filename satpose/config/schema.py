@@ -112,6 +112,9 @@ class TrainConfig(_Strict):
     """Everything a training run depends on."""
 
     seed: int = 0
+    # a run folder or a shipped model's name (``satpose models``) whose best networks
+    # training starts from instead of random weights (a fine-tune); None: random
+    weights: str | None = None
     data: DataConfig = DataConfig()
     model: ModelConfig = ModelConfig()
     optim: OptimConfig = OptimConfig()

@@ -68,16 +68,18 @@ def evaluate_run(
     write: bool = True,
     strict: bool = False,
 ) -> EvalResult:
-    """Score run ``run`` on a split of dataset ``data``; writes ``per_image.csv`` and
-    ``metrics.json`` under ``out`` (default ``RUN/eval/<split>/``). Unusable images
+    """Score run ``run`` (a run folder or a shipped model's name) on a split of dataset
+    ``data``; writes ``per_image.csv`` and ``metrics.json`` under ``out`` (default
+    ``RUN/eval/<split>/``, for a shipped model ``NAME-eval/<split>/``). Unusable images
     are failures (see the module docstring); ``strict`` makes them a SatposeError."""
     from satpose.data.layout import Dataset
     from satpose.data.validate import check_images, describe_problems
     from satpose.inference.predict import train_matcher
     from satpose.inference.torch_backend import load_run
     from satpose.metrics import write_per_image_csv
+    from satpose.zoo import is_shipped, resolve_run
 
-    run, data = Path(run), Path(data)
+    run, data = resolve_run(run), Path(data)
     ds = Dataset.open(data)
     name = choose_split(ds, split, domain)
     sp = ds.split(name)
@@ -102,7 +104,10 @@ def evaluate_run(
     summary["hist_match"] = bool(hist_match)
     out_dir = None
     if write:
-        out_dir = Path(out) if out is not None else run / "eval" / name.replace("/", "_")
+        # a shipped model's folder is inside the installed package: write beside the
+        # working directory instead
+        base = Path(f"{run.name}-eval") if is_shipped(run) else run / "eval"
+        out_dir = Path(out) if out is not None else base / name.replace("/", "_")
         write_per_image_csv(out_dir / "per_image.csv", rows)
         atomic_write_text(out_dir / "metrics.json", json.dumps(summary, indent=2) + "\n")
     return EvalResult(summary, rows, out_dir, name, failed)

@@ -74,10 +74,22 @@ def _export_one(module, example, path: Path, outputs: list[str], opset: int, exp
         torch.onnx.export(module, (example,), str(tmp), **kwargs)
 
 
-def _pose_outputs(pose_net):
-    """The pose network with a tuple output (:data:`POSE_OUTPUTS` in order) instead of a
-    dict (ONNX outputs)."""
+#: What each named output of the pose network holds (satpose_export.json).
+OUTPUT_DOCS = {
+    "t": "(B, 3) du, dv, log_s",
+    "q": "(B, 4) allocentric, scalar first",
+    "heatmaps": "(B, 11, h, w) keypoint logits, stride = crop width / w",
+}
+
+
+def _pose_outputs(pose_net, input_size) -> tuple:
+    """The pose network with a tuple output instead of a dict (ONNX outputs), and the
+    names of its outputs (those of :data:`POSE_OUTPUTS` it has, in that order)."""
     import torch
+
+    with torch.no_grad():
+        have = pose_net(torch.zeros(1, 1, *input_size))
+    names = [k for k in POSE_OUTPUTS if k in have]
 
     class PoseOutputs(torch.nn.Module):
         def __init__(self, net) -> None:
@@ -86,9 +98,9 @@ def _pose_outputs(pose_net):
 
         def forward(self, x):
             out = self.net(x)
-            return tuple(out[k] for k in POSE_OUTPUTS)
+            return tuple(out[k] for k in names)
 
-    return PoseOutputs(pose_net).eval()
+    return PoseOutputs(pose_net).eval(), names
 
 
 def _has_confidence(det, input_size) -> bool:
@@ -99,7 +111,7 @@ def _has_confidence(det, input_size) -> bool:
         return det(torch.zeros(1, 1, *input_size)).shape[-1] == 5
 
 
-def _max_diff(det, pose, info, n: int = 2, seed: int = 0) -> float:
+def _max_diff(det, pose, names, info, n: int = 2, seed: int = 0) -> float:
     """Largest |ONNX Runtime - PyTorch| over both networks' outputs on random inputs."""
     import torch
 
@@ -112,7 +124,7 @@ def _max_diff(det, pose, info, n: int = 2, seed: int = 0) -> float:
     with torch.no_grad():
         ref = [det(xd).numpy(), *(v.numpy() for v in pose(xp))]
     got = session(info.detector_file, 1).run(None, {"image": xd.numpy()})
-    got += session(info.pose_file, 1).run(list(POSE_OUTPUTS), {"image": xp.numpy()})
+    got += session(info.pose_file, 1).run(list(names), {"image": xp.numpy()})
     return float(max(np.abs(a - b).max() for a, b in zip(got, ref, strict=True)))
 
 
@@ -131,8 +143,9 @@ def export_run(
     from satpose.config import load_config
     from satpose.inference.onnx_backend import ExportInfo
     from satpose.inference.torch_backend import load_networks, run_camera
+    from satpose.zoo import resolve_run
 
-    run, out = Path(run), Path(out)
+    run, out = resolve_run(run), Path(out)
     if not run.is_dir():
         raise SatposeError(f"{run}: run folder not found")
     if exporter not in ("dynamo", "torchscript"):
@@ -140,13 +153,13 @@ def export_run(
     cfg = load_config(run / "config.yaml")
     camera = run_camera(run)
     det, pose = load_networks(run, cfg, "cpu")
-    pose_t = _pose_outputs(pose)
-    out.mkdir(parents=True, exist_ok=True)
     settings = PipelineSettings.from_config(cfg)
     det_size, pose_size = settings.detector_input, settings.pose_input
+    pose_t, names = _pose_outputs(pose, pose_size)
+    out.mkdir(parents=True, exist_ok=True)
     files = [out / "detector.onnx", out / "pose.onnx"]
     _export_one(det, torch.rand(2, 1, *det_size), files[0], ["box"], opset, exporter)
-    _export_one(pose_t, torch.rand(2, 1, *pose_size), files[1], list(POSE_OUTPUTS), opset, exporter)
+    _export_one(pose_t, torch.rand(2, 1, *pose_size), files[1], names, opset, exporter)
     hist = run / "train_histogram.json"
     if hist.is_file():
         shutil.copyfile(hist, out / ".train_histogram.json.tmp")
@@ -174,7 +187,7 @@ def export_run(
             "file": files[1].name,
             "input": "image (B, 1, H, W) float32 in [0, 1]: the crop about the detected box",
             "input_size": list(pose_size),
-            "outputs": {"t": "(B, 3) du, dv, log_s", "q": "(B, 4) allocentric, scalar first"},
+            "outputs": {k: OUTPUT_DOCS[k] for k in names},
         },
         "crop_scale": settings.crop_scale,
         "pose_param": POSE_PARAM,
@@ -184,5 +197,5 @@ def export_run(
 
     atomic_write_text(out / EXPORT_FILE, json.dumps(meta, indent=2) + "\n")
     files.append(out / EXPORT_FILE)
-    diff = _max_diff(det, pose_t, ExportInfo.read(out)) if check else None
+    diff = _max_diff(det, pose_t, names, ExportInfo.read(out)) if check else None
     return ExportResult(files, diff, exporter)

@@ -5,7 +5,8 @@ The export folder (``satpose export RUN --onnx OUT``) holds::
 
     OUT/detector.onnx         image (B, 1, h, w) in [0, 1] -> box (B, 4), normalised
                               (B, 5) with the confidence after it (edge_detector)
-    OUT/pose.onnx             crop (B, 1, H, W) in [0, 1] -> t (B, 3), q (B, 4)
+    OUT/pose.onnx             crop (B, 1, H, W) in [0, 1] -> t (B, 3), q (B, 4) and/or
+                              heatmaps (B, 11, h, w) (the network's heads)
     OUT/satpose_export.json   camera, input sizes, refinement passes, crop scale,
                               pose parameterisation
     OUT/train_histogram.json  the training images' histogram (for --hist-match), if any
@@ -33,8 +34,9 @@ EXPORT_FORMAT = "satpose-onnx"
 EXPORT_VERSION = 1
 #: The pose parameterisation the pose network regresses (see satpose.model.pose_param).
 POSE_PARAM = "crop-relative (du, dv, log_s) translation, allocentric unit quaternion"
-#: The pose network's named outputs, in the order of the ONNX graph's outputs.
-POSE_OUTPUTS = ("t", "q")
+#: The pose network's possible named outputs, in the order of the ONNX graph's outputs
+#: (``t`` and ``q`` from the transformer head, ``heatmaps`` from the keypoint head).
+POSE_OUTPUTS = ("t", "q", "heatmaps")
 
 
 def is_export(path: str | Path) -> bool:
@@ -107,9 +109,11 @@ def onnx_backend(detector_session, pose_session) -> Backend:
     def detect(x: np.ndarray) -> np.ndarray:
         return detector_session.run(None, {"image": x.astype(np.float32)})[0]
 
+    names = [o.name for o in pose_session.get_outputs()]
+
     def pose(x: np.ndarray) -> dict[str, np.ndarray]:
-        out = pose_session.run(list(POSE_OUTPUTS), {"image": x.astype(np.float32)})
-        return dict(zip(POSE_OUTPUTS, out, strict=True))
+        out = pose_session.run(names, {"image": x.astype(np.float32)})
+        return dict(zip(names, out, strict=True))
 
     return Backend(detect, pose, name="onnxruntime")
 

@@ -80,8 +80,9 @@ def train_matcher(folder: Path):
     run folder or an export folder."""
     from satpose.data.preprocess import HistogramMatcher
     from satpose.inference.onnx_backend import ExportInfo, is_export
+    from satpose.zoo import resolve_run
 
-    folder = Path(folder)
+    folder = resolve_run(folder)
     if is_export(folder):
         path = ExportInfo.read(folder).histogram_file
         missing = f"{folder}: the export holds no training histogram"
@@ -139,8 +140,9 @@ class Predictor:
         """A run folder (PyTorch on ``device``) or an export folder (ONNX Runtime, no
         torch import); ``hist_match`` loads the training histogram's matcher."""
         from satpose.inference.onnx_backend import is_export
+        from satpose.zoo import resolve_run
 
-        path = Path(path)
+        path = resolve_run(path)
         matcher = train_matcher(path) if hist_match else None
         if is_export(path):
             return cls.from_export(path, camera=camera, matcher=matcher, threads=threads)

@@ -70,10 +70,12 @@ def load_networks(run: Path, cfg, device):
 
 
 def load_run(run: str | Path, device: str = "cpu"):
-    """``(pipeline, config, camera)`` of a run folder's best networks."""
+    """``(pipeline, config, camera)`` of a run folder's best networks (or of the shipped
+    model of that name, :mod:`satpose.zoo`)."""
     from satpose.config import load_config
+    from satpose.zoo import resolve_run
 
-    run = Path(run)
+    run = resolve_run(run)
     if not run.is_dir():
         raise SatposeError(f"{run}: run folder not found")
     cfg = load_config(run / "config.yaml")

@@ -83,6 +83,18 @@ class Networks:
     def lr(self) -> float:
         return self.optimizer.param_groups[0]["lr"]
 
+    def load_initial(self, source: str) -> None:
+        """Start from the best networks of a run folder or a shipped model (a
+        fine-tune): both networks' weights, which must fit this config's networks."""
+        from satpose.model.weights import load_state_dict_checked, load_weights
+        from satpose.zoo import resolve_run
+
+        run = resolve_run(source)
+        for kind, module in (("detector", self.detector), ("pose", self.pose)):
+            path = run / f"{kind}.safetensors"
+            state, _ = load_weights(path, kind=kind)
+            load_state_dict_checked(module, state, path)
+
     def load(self, state: dict[str, Any]) -> None:
         """Weights, optimiser, scheduler and scaler from a checkpoint's state
         (KeyError, RuntimeError or ValueError when it does not fit)."""

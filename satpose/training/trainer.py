@@ -111,6 +111,8 @@ class Trainer:
         self.prog.end_step = self.total_steps
         if resuming:
             self.resume()
+        elif self.cfg.weights:
+            self.nets.load_initial(self.cfg.weights)
         self.nets.wrap_ddp(self.info, self.device, self.cfg)
         if self.info.is_main:
             self._write_records(resuming)

@@ -26,6 +26,7 @@ from satpose.inference.predict import Predictor, train_matcher  # noqa: E402
 #: Tiny networks with the quick preset's detector input (80 x 128) and its refinement
 #: pass: a 960 x 600 image goes into the detector at a non-integer ratio (7.5).
 TINY = {
+    "model.pose.heads": ["transformer"],
     "model.pose.backbone": "tinynet_e",
     "model.pose.input_size": [48, 48],
     "model.pose.d_model": 16,
@@ -56,7 +57,7 @@ def _calibrate_batchnorm(net, x: np.ndarray) -> None:
     net.eval()
 
 
-def make_untrained_run(folder: Path, seed: int = 0) -> Path:
+def make_untrained_run(folder: Path, seed: int = 0, **overrides) -> Path:
     """A run folder with randomly initialised tiny networks (weights need not be trained
     for PyTorch and ONNX Runtime to have to agree)."""
     import torch
@@ -66,7 +67,7 @@ def make_untrained_run(folder: Path, seed: int = 0) -> Path:
     from satpose.model.registry import create_detector, create_pose_net
     from satpose.model.weights import save_weights
 
-    cfg = apply_overrides(load_preset("quick"), TINY)
+    cfg = apply_overrides(load_preset("quick"), {**TINY, **overrides})
     torch.manual_seed(seed)
     det = create_detector(cfg.model.detector)
     pose = create_pose_net(cfg.model.pose)
@@ -213,6 +214,36 @@ except SystemExit as e:
     assert e.code in (0, None), e.code
 print("NO_TORCH_OK")
 """
+
+
+def test_keypoint_head_exports_and_decodes_the_same(tmp_path):
+    """Both heads exported: ONNX Runtime's heatmaps give the PyTorch keypoints, and the
+    JSON lists both heads' outputs. (PnP poses are compared on trained networks by
+    bench/bench_onnx.py: RANSAC on an untrained network's random keypoints is chaotic.)"""
+    from satpose.inference.export import export_run
+
+    heads = {"model.pose.heads": ["transformer", "keypoints"], "model.pose.input_size": [64, 64]}
+    run = make_untrained_run(tmp_path / "run", **heads)
+    res = export_run(run, tmp_path / "onnx", exporter="torchscript")
+    assert res.max_abs_diff < 1e-4
+    info = OB.ExportInfo.read(tmp_path / "onnx")
+    meta = json.loads((tmp_path / "onnx" / OB.EXPORT_FILE).read_text())
+    assert list(meta["pose"]["outputs"]) == ["t", "q", "heatmaps"]
+    assert info.settings.pose_input == (64, 64)
+    imgs = make_images(6)
+    ref = Predictor.from_run(run).infer(imgs)
+    got = Predictor.from_export(tmp_path / "onnx", threads=1).infer(imgs)
+    assert ref["keypoints"].shape == (6, 11, 2) and set(ref["poses"]) == {
+        "transformer",
+        "keypoints",
+        "fused",
+    }
+    np.testing.assert_allclose(got["keypoints"], ref["keypoints"], atol=2e-2, rtol=0)
+    np.testing.assert_allclose(
+        got["keypoint_confidence"], ref["keypoint_confidence"], atol=1e-4, rtol=0
+    )
+    t_ref, t_got = ref["poses"]["transformer"], got["poses"]["transformer"]
+    np.testing.assert_allclose(t_got[1], t_ref[1], atol=R_TOL[0], rtol=R_TOL[1])
 
 
 def test_predict_on_an_export_runs_without_torch(exported, tmp_path):

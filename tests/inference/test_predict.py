@@ -81,5 +81,5 @@ def test_predict_bad_inputs(trained, tmp_path):
     (tmp_path / "empty").mkdir()
     with pytest.raises(SatposeError, match="holds no images"):
         list_images([tmp_path / "empty"])
-    with pytest.raises(SatposeError, match="run folder not found"):
+    with pytest.raises(SatposeError, match="no such run folder or shipped model"):
         Predictor.from_run(tmp_path / "norun")

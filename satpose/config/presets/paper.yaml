@@ -20,6 +20,13 @@ model:
   pose:
     backbone: efficientnet_b0
     input_size: [224, 224]
+    # the paper's transformer, and the keypoint head on the same backbone (fused at
+    # inference; Table II prints each method's row)
+    heads: [transformer, keypoints]
+    keypoints:
+      levels: [1, 2, 3, 4]
+      channels: 96
+      sigma: 6.0
     level_t: 3
     level_r: 4
     d_model: 256

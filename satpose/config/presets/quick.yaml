@@ -1,10 +1,8 @@
-# CPU preset: learns in at most 15 minutes on 2 cores at low resolution.
-# Small crops (96 px) and detector input (80 x 128) keep a step cheap. Backbones:
-# timm's tinynet_e, the smallest of the EfficientNet family (MBConv + squeeze-
-# excitation, scaled down), about 4x cheaper than EfficientNet-B0 at this size;
-# the dual-channel transformer is the paper's, narrowed (d_model 64, one encoder
-# and one decoder layer per channel). One torch thread for the networks and one
-# data-loader worker process use the two cores.
+# CPU preset: at most 15 minutes on 2 cores, at low resolution (128 px crops).
+# The pose network has both heads on one backbone: the paper's dual-channel
+# transformer, narrowed (d_model 64, one encoder and one decoder layer per channel),
+# and the keypoint heatmap head for PnP; the two are fused at inference. One torch
+# thread for the networks and one data-loader worker process use the two cores.
 seed: 0
 data:
   crop_scale: 1.25
@@ -23,8 +21,15 @@ data:
     max_rotate_deg: 180.0
 model:
   pose:
-    backbone: tinynet_e
-    input_size: [96, 96]
+    # MobileNetV3-small: MBConv + squeeze-excitation like EfficientNet, about 4x faster
+    # per image than tinynet_e on a CPU at this size; one backbone for both heads
+    backbone: mobilenetv3_small_100
+    input_size: [128, 128]
+    heads: [transformer, keypoints]
+    keypoints:
+      levels: [1, 2, 3, 4]  # strides 4 to 32, fused down to stride 4 (32 x 32 heatmaps)
+      channels: 64
+      sigma: 4.0
     level_t: 3
     level_r: 4
     d_model: 64
@@ -43,7 +48,7 @@ model:
     refine_passes: 1  # a second pass on a full-resolution window about the first box
     refine_train_fraction: 0.5  # half the detector's inputs are such windows
 optim:
-  lr: 5.0e-4
+  lr: 1.0e-3
   weight_decay: 1.0e-4
   schedule: cosine
   warmup_fraction: 0.03

@@ -1,0 +1,84 @@
+"""Shipped models: found by name wherever a run folder is taken, listed by
+``satpose models``, and a fine-tune (``--weights``) starts from their networks."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from satpose import zoo
+from satpose.errors import SatposeError
+
+
+@pytest.fixture
+def fake_zoo(tmp_path, monkeypatch) -> Path:
+    """An empty shipped-model folder in place of the package's."""
+    d = tmp_path / "zoo"
+    d.mkdir()
+    monkeypatch.setattr(zoo, "ZOO_DIR", d)
+    return d
+
+
+def _ship(run: Path, zoo_dir: Path, name: str, card: dict) -> Path:
+    dest = zoo_dir / name
+    dest.mkdir()
+    for f in ("config.yaml", "dataset.json", "detector.safetensors", "pose.safetensors"):
+        shutil.copyfile(run / f, dest / f)
+    (dest / zoo.CARD).write_text(json.dumps(card))
+    return dest
+
+
+def test_names_resolve_and_paths_win(fake_zoo, tmp_path) -> None:
+    with pytest.raises(SatposeError, match="no such run folder or shipped model"):
+        zoo.resolve_run("tango-nothing")
+    (fake_zoo / "half").mkdir()  # a folder without networks is not a model
+    assert zoo.shipped_models() == []
+    local = tmp_path / "tango-quick"
+    local.mkdir()
+    assert zoo.resolve_run(local) == local  # an existing path is taken as it is
+
+
+@pytest.mark.slow
+def test_shipped_model_predicts_lists_and_fine_tunes(
+    fake_zoo, tmp_path, tiny_config, monkeypatch
+) -> None:
+    torch = pytest.importorskip("torch")
+    from typer.testing import CliRunner
+
+    from satpose.cli import app
+    from satpose.config import apply_overrides
+    from satpose.data.example import write_example_dataset
+    from satpose.model.weights import load_weights
+    from satpose.training.api import train
+
+    data = write_example_dataset(tmp_path / "ds", layout="speed", n_train=6, n_test=2)
+    cfg = tiny_config(**{"optim.epochs": 1})
+    train(data, tmp_path / "run", cfg, progress=False)
+    shipped = _ship(tmp_path / "run", fake_zoo, "tango-test", {"summary": "a test model"})
+    assert [m.name for m in zoo.shipped_models()] == ["tango-test"]
+    assert zoo.resolve_run("tango-test") == shipped and zoo.is_shipped(shipped)
+
+    monkeypatch.chdir(tmp_path)
+    runner = CliRunner()
+    res = runner.invoke(app, ["models"])
+    assert res.exit_code == 0 and "tango-test: a test model" in res.output
+    res = runner.invoke(app, ["predict", "tango-test", str(data / "images" / "test"), "--out", "p"])
+    assert res.exit_code == 0, res.output
+    assert len((tmp_path / "p.csv").read_text().splitlines()) == 2
+    res = runner.invoke(app, ["evaluate", "tango-test", str(data), "--split", "train"])
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "tango-test-eval" / "train" / "metrics.json").is_file()
+    assert not (shipped / "eval").exists()  # nothing written into the model's folder
+
+    # a fine-tune at a vanishing learning rate keeps the shipped weights (BatchNorm statistics
+    # aside): they were loaded, not drawn at random
+    ft = apply_overrides(cfg, {"weights": "tango-test", "optim.lr": 1e-30})
+    train(data, tmp_path / "ft", ft, progress=False)
+    for kind in ("pose", "detector"):
+        a, _ = load_weights(shipped / f"{kind}.safetensors", kind=kind)
+        b, _ = load_weights(tmp_path / "ft" / f"{kind}.safetensors", kind=kind)
+        conv = [k for k in a if k.endswith("weight") and a[k].ndim == 4]
+        assert conv and all(torch.equal(a[k], b[k]) for k in conv)
