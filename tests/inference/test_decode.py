@@ -1,0 +1,75 @@
+"""Decoding per method: keypoint heatmaps + PnP recover the pose, the fused estimate
+never does worse than its inputs when one of them is wrong, failures fall back."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from satpose.geometry import Camera, angle_between, crop_window, project_points
+from satpose.geometry.quaternion import multiply, quat_from_axis_angle
+from satpose.inference.decode import decode_outputs
+from satpose.model.heatmaps import gaussian_logits
+from satpose.model.pose_param import encode_pose
+from satpose.tango import KEYPOINTS
+
+CAM = Camera.speed().scaled(960, 600)
+S, STRIDE = 128, 4
+
+
+def _case(seed: int):
+    rng = np.random.default_rng(seed)
+    q = quat_from_axis_angle(rng.normal(size=3), rng.uniform(0, np.pi))
+    r = np.array([rng.uniform(-1, 1), rng.uniform(-0.5, 0.5), rng.uniform(6, 12)])
+    uv = project_points(KEYPOINTS, q, r, CAM)
+    box = np.concatenate([uv.min(0), uv.max(0)])
+    crop = crop_window(box, (S, S), scale=1.3)
+    return q, r, crop
+
+
+def _outputs(q_t, r_t, q_k, r_k, crop, sharp=True):
+    """Network-like outputs: the transformer encoding (q_t, r_t), heatmaps about the
+    keypoints of (q_k, r_k) (flat maps when not ``sharp``)."""
+    t, qa = encode_pose(q_t, r_t, crop, CAM)
+    kp = crop.to_crop(project_points(KEYPOINTS, q_k, r_k, CAM))
+    hm = gaussian_logits(kp, (S // STRIDE, S // STRIDE), STRIDE, 4.0)
+    if not sharp:
+        hm = np.zeros_like(hm)
+    return {"t": t, "q": qa, "heatmaps": hm[None]}
+
+
+def _err(a, b):
+    return float(np.degrees(angle_between(a, b)))
+
+
+def test_keypoints_alone_recover_the_pose() -> None:
+    q, r, crop = _case(0)
+    out = _outputs(q, r, q, r, crop)
+    res = decode_outputs({"heatmaps": out["heatmaps"]}, [crop], [CAM])
+    assert res["method"][0] == "keypoints" and res["pnp_ok"][0]
+    assert _err(res["q"][0], q) < 0.2 and np.linalg.norm(res["r"][0] - r) < 0.02 * r[2]
+    assert res["keypoints"].shape == (1, 11, 2) and res["keypoint_confidence"].min() > 0.5
+    assert set(res["poses"]) == {"keypoints"}
+
+
+def test_fused_is_never_worse_than_its_inputs_when_one_is_wrong() -> None:
+    for seed in range(5):
+        q, r, crop = _case(seed)
+        wrong_q = multiply(quat_from_axis_angle(np.array([0.0, 0, 1]), np.pi), q)  # a flip
+        # the transformer flipped, the keypoints right: the fused pose is the keypoints'
+        res = decode_outputs(_outputs(wrong_q, r, q, r, crop), [crop], [CAM])
+        errs = {m: _err(p[0][0], q) for m, p in res["poses"].items()}
+        assert res["method"][0] == "fused"
+        assert errs["fused"] <= min(errs["transformer"], errs["keypoints"]) + 0.05
+        assert errs["fused"] < 0.5
+        # the keypoints unusable (flat maps): the fused pose falls back to the transformer's
+        res = decode_outputs(_outputs(q, r, q, r, crop, sharp=False), [crop], [CAM])
+        assert res["method"][0] == "transformer" and not res["pnp_ok"][0]
+        assert _err(res["q"][0], q) < 1e-6 and np.allclose(res["r"][0], r)
+        assert np.isnan(res["poses"]["keypoints"][0]).all()  # never written as a pose
+
+
+def test_keypoint_only_network_reports_failures_as_such() -> None:
+    q, r, crop = _case(1)
+    flat = {"heatmaps": np.zeros((1, 11, S // STRIDE, S // STRIDE))}
+    res = decode_outputs(flat, [crop], [CAM])
+    assert res["method"][0] == "failed" and np.isnan(res["q"][0]).all()
