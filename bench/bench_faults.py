@@ -160,9 +160,11 @@ def compare_train(ref: Path, got: Path) -> tuple[list, list, list]:
     parts = ("pose", "detector", "optimizer", "scheduler")
     differs += [f"last.ckpt {k}" for k in parts if not _tensors_equal(a[k], b[k])]
     ha, hb = _history(ref / "history.csv"), _history(got / "history.csv")
-    lost += [f"history row {r[0]}" for r in ha if r not in hb]
-    extra = [f"history row {r[0]}" for r in set(hb) if hb.count(r) > ha.count(r)]
-    differs += [f"history row {r[0]}" for r in hb if r not in ha]
+    want, epochs = {r[0]: r for r in ha}, [r[0] for r in hb]  # one row per validation
+    lost += [f"history row of epoch {e}" for e in want if e not in epochs]
+    extra = [f"history row of epoch {e}" for e in sorted(set(epochs)) if epochs.count(e) > 1]
+    extra += [f"history row of epoch {e}" for e in sorted(set(epochs)) if e not in want]
+    differs += [f"history row of epoch {r[0]}" for r in hb if r[0] in want and r != want[r[0]]]
     return lost, extra, differs
 
 

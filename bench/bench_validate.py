@@ -18,7 +18,7 @@ import numpy as np
 
 from satpose.data import Label, write_camera, write_split
 from satpose.data.label_checks import pose_findings
-from satpose.data.validate import _load_rows, validate_dataset
+from satpose.data.validate import _load_rows, check_images, validate_dataset
 from satpose.geometry import Camera, backproject, random_quaternions
 
 
@@ -49,6 +49,10 @@ def main() -> None:
             for _ in range(3)
         )
         print(f"label checks only       : {best:6.2f} s  ({args.n} labels)")
+        # the check before training / evaluation: every image's header and end marker
+        files = [paths.image_dir / lb.filename for lb in labels]
+        best = min(_time(lambda: check_images(files, camera)) for _ in range(3))
+        print(f"check_images (train)    : {best:6.2f} s  ({args.n} images; best of 3)")
         for decode in ("none", "sample", "all"):
             times, report = [], None
             for _ in range(3):

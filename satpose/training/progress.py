@@ -39,13 +39,17 @@ class Progress:
     history: list[dict[str, Any]] = field(default_factory=list)
     end_step: int = 0  # where the schedule ends (lowered by runtime.fit_to_minutes)
     fitted: bool = False  # end_step was fitted to the time budget
+    # the current epoch's LossMeter, so that a resumed epoch's mean losses are the same
+    loss_sums: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    loss_n: int = 0
 
     def state(self) -> dict[str, Any]:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
 
     @classmethod
     def from_state(cls, state: dict[str, Any]) -> Progress:
-        p = cls(**{k: state[k] for k in cls.__dataclass_fields__})
+        """From :meth:`state` (older checkpoints lack the loss fields: the defaults)."""
+        p = cls(**{k: state[k] for k in cls.__dataclass_fields__ if k in state})
         p.history = list(p.history)
         return p
 

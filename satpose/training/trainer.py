@@ -219,7 +219,8 @@ class Trainer:
         p = self.prog
         self.sampler.set_position(p.epoch, p.batch_in_epoch)
         self.train_ds.set_epoch(p.epoch)
-        meter = LossMeter()
+        # a resumed epoch goes on with its losses so far (saved in last.ckpt)
+        meter = LossMeter(list(p.loss_sums), p.loss_n) if p.batch_in_epoch else LossMeter()
         bar = tqdm(
             self._loader(),
             total=self.n_batches,
@@ -249,6 +250,7 @@ class Trainer:
             self._count_skipped()
         else:
             meter.add(losses)
+            p.loss_sums, p.loss_n = list(meter.sums), meter.n
         p.step += 1
         p.batch_in_epoch += 1
 
