@@ -84,7 +84,9 @@ def decode_outputs(
     pose (``fused`` falls back to ``transformer`` where PnP fails; a keypoint-only
     network reports ``failed`` and NaN there), ``poses``: ``{method: (q, r)}``, and with
     the keypoint head ``keypoints (N, 11, 2)`` (full-image pixels),
-    ``keypoint_confidence (N, 11)``, ``reproj_px (N,)`` and ``pnp_ok (N,)``.
+    ``keypoint_confidence (N, 11)``, ``reproj_px (N,)`` (the RMS reprojection error of
+    the reported PnP pose; NaN where the reported pose is not a PnP one) and
+    ``pnp_ok (N,)`` (keypoints-only PnP found a pose).
     """
     ks = settings or KeypointSettings()
     n = len(crops)
@@ -110,8 +112,9 @@ def decode_outputs(
             fused = solve_pnp(uv[i], KEYPOINTS, cam, prior=(prior[0][i], prior[1][i]), **kw)
             if fused.ok:
                 q_f[i], r_f[i], reproj[i] = fused.q, fused.r, fused.reproj_px
-            else:
+            else:  # no PnP pose is reported: no reprojection error either
                 q_f[i], r_f[i], method[i] = prior[0][i], prior[1][i], "transformer"
+                reproj[i] = np.nan
         poses["keypoints"] = (q_k, r_k)
         if prior is not None:
             poses["fused"] = (q_f, r_f)

@@ -52,6 +52,13 @@ class Prediction:
     filename: str = ""
     confidence: float = float("nan")
     flagged: bool = False
+    #: which method gave the pose (transformer, keypoints, fused, or failed), and with
+    #: the keypoint head the keypoints (11, 2) in image pixels, their confidences and
+    #: the PnP pose's RMS reprojection error (px)
+    method: str = ""
+    keypoints: np.ndarray | None = None
+    keypoint_confidence: np.ndarray | None = None
+    reproj_px: float = float("nan")
 
 
 @dataclass(frozen=True)
@@ -166,6 +173,11 @@ class Predictor:
                 pred = Prediction(
                     res["q"][i], res["r"][i], res["box"][i], timings, confidence=conf, flagged=flag
                 )
+                pred.method = str(res["method"][i]) if "method" in res else ""
+                if "keypoints" in res:
+                    pred.keypoints = res["keypoints"][i]
+                    pred.keypoint_confidence = res["keypoint_confidence"][i]
+                    pred.reproj_px = float(res["reproj_px"][i])
                 out.append(pred)
         return out
 
@@ -240,11 +252,30 @@ def predict_files(
     failed: list[Failure] | None = None if strict else []
     results = pred.predict_files(paths, batch_size=batch_size, progress=progress, failed=failed)
     failed = failed or []
+    # a pose that could not be estimated (a keypoint-only network whose PnP failed) is
+    # listed as failed, never written into the submission as NaN
+    posed = []
+    for r in results:
+        if np.all(np.isfinite(r.q)) and np.all(np.isfinite(r.r)):
+            posed.append(r)
+        else:
+            failed.append(Failure(r.filename, r.filename, f"no pose estimate ({r.method})"))
+    results = posed
     if not results:
         raise SatposeError(
             f"none of the {len(paths)} images can be used:\n{describe_problems(failed)}"
         )
     return PredictRun(results, failed, write_predictions(out, results, pred.camera, failed))
+
+
+def _method_fields(p: Prediction) -> dict:
+    """The JSON fields of the pose method (and keypoints, when there are any)."""
+    d: dict = {"method": p.method} if p.method else {}
+    if p.keypoints is not None:
+        d["keypoints"] = [[float(u), float(v)] for u, v in p.keypoints]
+        d["keypoint_confidence"] = [float(c) for c in p.keypoint_confidence]
+        d["reprojection_px"] = None if math.isnan(p.reproj_px) else p.reproj_px
+    return d
 
 
 def write_predictions(
@@ -254,9 +285,10 @@ def write_predictions(
     failed: Sequence[Failure] = (),
 ) -> list[Path]:
     """``OUT.csv`` in the Kelvins 2019 layout (``filename, q1..q4, r1..r3``, no header)
-    and ``OUT.json`` with boxes, detector confidences and flags, timings and the
-    ``failed`` images (file name, path, reason). ``out`` may be given with or without
-    a ``.csv`` / ``.json`` suffix. Both are written atomically."""
+    and ``OUT.json`` with boxes, detector confidences and flags, the pose method (and
+    with the keypoint head the keypoints, their confidences and the reprojection
+    error), timings and the ``failed`` images (file name, path, reason). ``out`` may be
+    given with or without a ``.csv`` / ``.json`` suffix. Both are written atomically."""
     from satpose.data.submission import SubmissionRow, write_submission
     from satpose.fileio import atomic_write_text
 
@@ -275,6 +307,7 @@ def write_predictions(
                 "box": [float(v) for v in p.box],
                 "confidence": None if math.isnan(p.confidence) else p.confidence,
                 "flagged": p.flagged,
+                **_method_fields(p),
                 "timings_ms": p.timings,
             }
             for p in predictions

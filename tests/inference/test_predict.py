@@ -47,6 +47,10 @@ def test_predict_cli_writes_kelvins_csv_and_json(trained, tmp_path):
     for p, r in zip(doc["predictions"], rows, strict=True):
         assert p["q"] == [float(v) for v in r[1:5]] and p["r"] == [float(v) for v in r[5:8]]
         assert len(p["box"]) == 4 and p["timings_ms"]["pose_ms"] > 0
+        # the quick preset's two heads: the fused pose, or the transformer's where PnP failed
+        assert p["method"] in ("fused", "transformer")
+        assert len(p["keypoints"]) == 11 and len(p["keypoint_confidence"]) == 11
+        assert (p["reprojection_px"] is None) == (p["method"] == "transformer")
     assert doc["camera"]["width"] == 128
     from satpose.data.submission import read_submission
 
