@@ -7,11 +7,12 @@ stage per image, and the speed targets.
   dataset  render_dataset end to end: worker start-up, files, labels, merge;
   stages   median milliseconds per image of each stage, black sky and Earth apart.
 
-The targets compare the all-cores dataset rate with the format-1 renderer's, measured
-on a 2-core machine with this script's options (see docs/rendering.md).
+The targets compare the all-cores dataset rate with the format-1 renderer's: the rates
+its speed issue measured on the idle 2-core development machine, or with --format1 a
+format-1 source tree measured in the same run (see docs/rendering.md).
 
 Usage: python bench/bench_render.py [--sizes 1920x1200,960x600,480x300] [--workers K]
-       [--scale 1.0] [--no-stages]
+       [--scale 1.0] [--no-stages] [--format1 TREE]
 """
 
 from __future__ import annotations
@@ -22,11 +23,12 @@ import tempfile
 import time
 from pathlib import Path
 
-#: Images per measurement at each size (about 10 s of rendering at the target rate).
-N_IMAGES = {(1920, 1200): 120, (960, 600): 300, (480, 300): 600}
-#: The format-1 renderer on the 2-core development machine (dataset, 2 workers,
-#: the counts above; load average below 0.5 before the run): images per second.
-FORMAT1_RATE = {(1920, 1200): 5.1, (960, 600): 17.0, (480, 300): 29.0}
+#: Images per dataset measurement at each size (about 10 s at the target rate, so that
+#: the workers' start-up, about 2 s, is a small share).
+N_IMAGES = {(1920, 1200): 240, (960, 600): 600, (480, 300): 1200}
+#: The format-1 renderer with all (2) cores of the idle development machine, as its
+#: speed issue measured it (images per second); --format1 measures it in this run.
+FORMAT1_RATE = {(1920, 1200): 5.3, (960, 600): 11.7}
 TARGET_1920, GOAL_1920, TARGET_RATIO = 20.0, 40.0, 10.0
 
 
@@ -130,19 +132,57 @@ def dataset(size: tuple[int, int], n: int, workers: int) -> float:
         return n / (time.perf_counter() - t)
 
 
+def dataset_format1(tree: str, size: tuple[int, int], n: int, workers: int) -> float:
+    """:func:`dataset` of the package in the source tree ``tree`` (an earlier renderer)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import tempfile, time; from pathlib import Path; import satpose\n"
+        f"assert Path(satpose.__file__).is_relative_to({str(Path(tree).resolve())!r})\n"
+        "from satpose.render import render_dataset\n"
+        "with tempfile.TemporaryDirectory() as tmp:\n"
+        "    t = time.perf_counter()\n"
+        f"    render_dataset(Path(tmp) / 'ds', n_train={n}, n_test=0, size={tuple(size)}, "
+        f"workers={workers}, progress=False)\n"
+        f"    print({n} / (time.perf_counter() - t))\n"
+    )
+    env = {**os.environ, "PYTHONPATH": str(Path(tree).resolve())}
+    # run outside this checkout: `python -c` puts the working folder first on the path
+    out = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, cwd=tree
+    )
+    if out.returncode:
+        raise SystemExit(f"--format1 {tree}: {out.stderr.strip().splitlines()[-1]}")
+    return float(out.stdout.split()[-1])
+
+
+def startup(size: tuple[int, int], workers: int) -> float:
+    """Seconds to a finished dataset of one image per worker: mostly start-up."""
+    t = time.perf_counter()
+    dataset(size, workers, workers)
+    return time.perf_counter() - t
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", default="1920x1200,960x600,480x300")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1, help="'all cores'")
     ap.add_argument("--scale", type=float, default=1.0, help="times the image counts")
     ap.add_argument("--no-stages", action="store_true")
+    ap.add_argument(
+        "--format1",
+        metavar="TREE",
+        help="a source tree of the format-1 renderer (git archive 67ffb25 satpose | "
+        "tar -x -C TREE): its all-cores rate, measured after this one's",
+    )
     args = ap.parse_args()
     sizes = [tuple(int(v) for v in s.split("x")) for s in args.sizes.split(",")]
     k = args.workers
     print(f"cpu cores: {os.cpu_count()}, load average: {os.getloadavg()[0]:.2f}")
     print(
         f"{'size':>10} {'images':>6} {'steady 1':>9} {'dataset 1':>10} {f'dataset {k}':>10}"
-        f" {'format 1':>9} {'ratio':>6}   (images/s)"
+        f" {'format 1':>9} {'ratio':>6} {'start-up':>9}   (images/s; start-up: s)"
     )
     met = []
     for w, h in sizes:
@@ -150,11 +190,14 @@ def main() -> None:
         s1 = steady((w, h), min(n, 200))
         d1 = dataset((w, h), n, 1)
         dk = dataset((w, h), n, k)
+        up = startup((w, h), k)
         base = FORMAT1_RATE.get((w, h))
+        if args.format1:
+            base = round(dataset_format1(args.format1, (w, h), n, k), 2)
         ratio = f"{dk / base:6.1f}" if base else f"{'-':>6}"
         print(
             f"{f'{w}x{h}':>10} {n:6d} {s1:9.1f} {d1:10.1f} {dk:10.1f} "
-            f"{base if base else '-':>9} {ratio}"
+            f"{base if base else '-':>9} {ratio} {up:9.1f}"
         )
         if base:
             met.append((f"{w}x{h}: {TARGET_RATIO:.0f}x format 1", dk >= TARGET_RATIO * base))
