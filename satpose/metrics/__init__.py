@@ -36,6 +36,7 @@ from satpose.metrics.table2 import (
     format_number,
     format_table2,
     group_rows,
+    method_entries,
     table2_rows,
     table2_text,
 )
@@ -56,6 +57,7 @@ __all__ = [
     "format_number",
     "format_table2",
     "group_rows",
+    "method_entries",
     "per_image_table",
     "read_per_image_csv",
     "relative_translation_error",

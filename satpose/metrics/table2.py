@@ -61,6 +61,25 @@ def table2_rows(
     ]
 
 
+#: Row names of the pose methods of :func:`satpose.inference.decode.decode_outputs`.
+METHOD_NAMES = {
+    "transformer": "dual transformer",
+    "keypoints": "keypoints + PnP",
+    "fused": "fused",
+}
+
+
+def method_entries(
+    summary: Mapping[str, Any], method: str = "satpose"
+) -> list[tuple[str, Mapping[str, Any]]]:
+    """``(row name, summary)`` of each pose method the summary holds (its ``methods``),
+    or of the one pose it reports."""
+    methods = summary.get("methods") or {}
+    if not methods:
+        return [(method, summary)]
+    return [(f"{method} {METHOD_NAMES.get(k, k)}", s) for k, s in methods.items()]
+
+
 def format_table2(
     summary: Mapping[str, Any],
     *,
@@ -70,9 +89,11 @@ def format_table2(
     """Plain-text table laid out like the paper's Table II, then the scores.
 
     ``compare`` adds rows above ours (e.g. :data:`PAPER_TABLE2`); missing values
-    print as ``-``.
+    print as ``-``. A summary with several pose methods gets one row each (same
+    images, same boxes) and a line each with its scores and share of flips.
     """
-    cells = table2_rows([*(compare or {}).items(), (method, summary["table2"])])
+    ours = method_entries(summary, method)
+    cells = table2_rows([*(compare or {}).items(), *((n, s["table2"]) for n, s in ours)])
     headers = TABLE2_HEADER
     widths = [max(len(r[i]) for r in [headers, *cells]) for i in range(len(headers))]
 
@@ -93,6 +114,18 @@ def format_table2(
         f"SPEED score {num('speed_score')}, SPEED+ score {num('speedplus_score')}, "
         f"relative e_T mean {num('mean_t_rel')} / median {num('median_t_rel')}"
     )
+    if len(ours) > 1:
+        for name, s in ours:
+            flips = format_number(s.get("share_rot_over_90"), 3)
+            out.append(
+                f"  {name}: SPEED score {format_number(s.get('speed_score'), SCORE_DECIMALS)}, "
+                f"median relative e_T {format_number(s.get('median_t_rel'), SCORE_DECIMALS)}, "
+                f"share of rotation errors over 90 deg {flips}"
+            )
+        counts = summary.get("method_counts") or {}
+        if counts:
+            used = ", ".join(f"{k} {v}" for k, v in counts.items())
+            out.append(f"  reported pose by method: {used}")
     return "\n".join(out)
 
 

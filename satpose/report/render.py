@@ -41,8 +41,8 @@ def _md_inline(text: str) -> str:
 def _html_table(header: tuple[str, ...], rows: list[tuple[str, ...]]) -> list[str]:
     out = ['<div class="scroll">' if len(rows) > 20 else "<div>"]
     out.append("<table><tr>" + "".join(f"<th>{html.escape(h)}</th>" for h in header))
-    for k, row in enumerate(rows):
-        cls = ' class="run"' if k == 0 and row and row[0] == RUN_ROW else ""
+    for row in rows:
+        cls = ' class="run"' if row and str(row[0]).startswith(RUN_ROW) else ""
         out.append(f"<tr{cls}>" + "".join(f"<td>{html.escape(c)}</td>" for c in row))
     out.append("</table></div>")
     return out

@@ -17,6 +17,7 @@ from satpose.metrics import (
     TABLE2_HEADER,
     PerImage,
     format_number,
+    method_entries,
     table2_rows,
 )
 from satpose.metrics.table2 import GROUP_COLUMNS, SCORE_DECIMALS, group_rows
@@ -86,8 +87,10 @@ FIGURES: tuple[tuple[str, str, str, Callable[[PerImage], Figure]], ...] = (
 
 
 def table2_section(metrics: dict[str, Any]) -> Section:
-    """The run's Table II above the paper's rows, and the scores."""
-    rows = table2_rows([(RUN_ROW, metrics.get("table2", {})), *PAPER_TABLE2.items()])
+    """The run's Table II above the paper's rows, and the scores; one row per pose
+    method (dual transformer, keypoints + PnP, fused) when the run has several."""
+    ours = [(n, s.get("table2", {})) for n, s in method_entries(metrics, RUN_ROW)]
+    rows = table2_rows([*ours, *PAPER_TABLE2.items()])
 
     def num(key: str) -> str:
         return format_number(metrics.get(key), SCORE_DECIMALS)

@@ -310,3 +310,22 @@ def test_table2_rows_and_terminal_text():
         "-",
         "0.123",
     )
+
+
+def test_table2_has_one_row_per_pose_method():
+    from satpose.metrics import PAPER_TABLE2, format_table2
+
+    rows = per_image_table(*_example())
+    s = summarize(rows)
+    one = format_table2(s, compare=PAPER_TABLE2)
+    assert one.count("satpose") == 2  # its row and its scores line
+    f, q_est, r_est, q_gt, r_gt, b_est, b_gt = _example()
+    exact = summarize(per_image_table(f, q_gt, r_gt, q_gt, r_gt, b_est, b_gt))
+    s["methods"] = {"transformer": summarize(rows), "fused": exact}
+    s["method_counts"] = {"fused": 2, "transformer": 1}
+    text = format_table2(s, compare=PAPER_TABLE2)
+    lines = text.splitlines()
+    dual = next(x for x in lines if x.startswith("satpose dual transformer"))
+    fused = next(x for x in lines if x.startswith("satpose fused"))
+    assert "30.0333" in dual and "0.0000" in fused  # mean rotation errors of each method
+    assert "reported pose by method: fused 2, transformer 1" in text
