@@ -141,10 +141,31 @@ def _open_state(out: Path, size: DemoSize) -> tuple[Path, dict]:
     return state_path, state
 
 
+#: The shipped model the demo fine-tunes (``satpose models``), when installed.
+SHIPPED = "tango-quick"
+
+
+def start_weights(size: DemoSize, from_scratch: bool) -> str | None:
+    """The shipped model to fine-tune from, or None for random weights (asked for,
+    the tiny test size, or no shipped model in this installation)."""
+    from satpose.zoo import shipped_models
+
+    if from_scratch or size.overrides:
+        return None
+    return SHIPPED if SHIPPED in {m.name for m in shipped_models()} else None
+
+
 def _train(
-    data: Path, run: Path, size: DemoSize, minutes: float, echo: Callable, progress: bool
+    data: Path,
+    run: Path,
+    size: DemoSize,
+    minutes: float,
+    echo: Callable,
+    progress: bool,
+    weights: str | None,
 ) -> None:
-    """Train (or resume) the quick preset for at most ``minutes`` into ``run``."""
+    """Train (or resume) the quick preset for at most ``minutes`` into ``run``, from
+    ``weights`` (a shipped model's name) or random weights."""
     from satpose.config import apply_overrides, load_preset
     from satpose.training.api import train
     from satpose.training.runtime import configure_process
@@ -152,8 +173,9 @@ def _train(
     if _run_finished(run):
         echo(f"[2/4] training already finished in {run}")
         return
-    cfg = apply_overrides(load_preset("quick"), size.overrides)
-    echo(f"[2/4] training the quick preset for at most {minutes:.1f} min into {run}")
+    cfg = apply_overrides(load_preset("quick"), {**size.overrides, "weights": weights})
+    start = f"fine-tuning {weights}" if weights else "training from random weights"
+    echo(f"[2/4] {start}: the quick preset for at most {minutes:.1f} min into {run}")
     configure_process(cfg)
     res = train(data, run, cfg, minutes=minutes, resume=True, progress=progress)
     echo(f"      best validation SPEED score {res.best_score:.4f} "
@@ -161,9 +183,16 @@ def _train(
 
 
 def run_demo(
-    out: str | Path, *, tiny: bool = False, echo: Callable[[str], None] = print
+    out: str | Path,
+    *,
+    tiny: bool = False,
+    from_scratch: bool = False,
+    echo: Callable[[str], None] = print,
 ) -> DemoResult:
-    """Run (or resume) the demo in ``out``; returns Table II metrics and the report path."""
+    """Run (or resume) the demo in ``out``; returns Table II metrics and the report path.
+
+    Training fine-tunes the shipped ``tango-quick`` model when it is installed (unless
+    ``from_scratch``), else starts from random weights."""
     from satpose.report.report import build_report, table2_text
 
     size = TINY if tiny else FULL
@@ -193,7 +222,8 @@ def run_demo(
     if "train" not in done:
         left = TOTAL_MINUTES - RESERVE_MINUTES - (time.monotonic() - t0) / 60.0
         minutes = max(1.0, min(size.max_train_minutes, left))
-        _train(data, run, size, minutes, echo, progress=not tiny)
+        weights = start_weights(size, from_scratch)
+        _train(data, run, size, minutes, echo, progress=not tiny, weights=weights)
         mark("train")
     else:
         echo(f"[2/4] already trained in {run}")

@@ -82,3 +82,16 @@ def test_shipped_model_predicts_lists_and_fine_tunes(
         b, _ = load_weights(tmp_path / "ft" / f"{kind}.safetensors", kind=kind)
         conv = [k for k in a if k.endswith("weight") and a[k].ndim == 4]
         assert conv and all(torch.equal(a[k], b[k]) for k in conv)
+
+
+def test_demo_fine_tunes_the_shipped_model_when_installed(fake_zoo) -> None:
+    from satpose.workflows.demo import FULL, TINY, start_weights
+
+    assert start_weights(FULL, from_scratch=False) is None  # none installed
+    d = fake_zoo / "tango-quick"
+    d.mkdir()
+    for f in ("config.yaml", "detector.safetensors", "pose.safetensors", zoo.CARD):
+        (d / f).write_text("{}")
+    assert start_weights(FULL, from_scratch=False) == "tango-quick"
+    assert start_weights(FULL, from_scratch=True) is None
+    assert start_weights(TINY, from_scratch=False) is None  # the tests' tiny networks
