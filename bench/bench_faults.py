@@ -6,10 +6,10 @@ each gets.
     .venv/bin/python bench/bench_faults.py [--kills 10] [--seed 0] [--stages render,train,tune]
 
 Each stage runs the same command until at least ``--kills`` kills have landed on a
-running process: a run is killed after a random time drawn uniformly from 0.25 to 1.1
-times the uninterrupted run's wall time, and the next one resumes it; a run that
-finishes first ends an episode, whose outputs are then compared with the uninterrupted
-run's. Sizes, chosen to run in a few minutes on 2 cores:
+running process: a run is killed after a random time drawn uniformly from 0.25 to 1.0
+times a fresh run's wall time (1.1 times for a resumed run, which may then finish),
+and the next one resumes it; a run that finishes first ends an episode, whose outputs
+are then compared with the uninterrupted run's. Sizes, chosen to run in a few minutes on 2 cores:
 
 - render: 160 train + 40 test images at 160x100 (SPEED layout, one worker); every file
   is compared byte for byte (images, masks, label files, camera.json, render state).
@@ -77,16 +77,20 @@ def run(cmd: list[str]) -> subprocess.CompletedProcess:
     return subprocess.run(cmd, cwd=REPO, env=ENV, capture_output=True, text=True, timeout=900)
 
 
-def run_with_kills(cmd: list[str], rng: np.random.Generator, t_ref: float) -> int:
+def run_with_kills(cmd: list[str], rng: np.random.Generator, t_est: float) -> tuple[int, float]:
     """Run ``cmd`` again and again, killing each run (SIGKILL) after a random time, until
-    one finishes; returns how many kills landed on a running process."""
+    one finishes. The first run is killed within ``t_est`` (the last fresh run's wall
+    time), a resumed one within 1.1 times it. Returns how many kills landed on a
+    running process and the new estimate (the first run's time when it finished)."""
     kills = 0
     for _ in range(200):
+        hi = 1.1 if kills else 1.0
+        t0 = time.perf_counter()
         proc = subprocess.Popen(
             cmd, cwd=REPO, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
         )
         try:
-            _, err = proc.communicate(timeout=float(rng.uniform(0.25, 1.1)) * t_ref)
+            _, err = proc.communicate(timeout=float(rng.uniform(0.25, hi)) * t_est)
         except subprocess.TimeoutExpired:
             proc.send_signal(signal.SIGKILL)
             proc.communicate()
@@ -94,7 +98,7 @@ def run_with_kills(cmd: list[str], rng: np.random.Generator, t_ref: float) -> in
             continue
         if proc.returncode != 0 and b"this run has finished" not in err:  # killed at its end
             raise RuntimeError(f"{' '.join(cmd)}: exit {proc.returncode}: {err.decode()[-800:]}")
-        return kills
+        return kills, (time.perf_counter() - t0 if kills == 0 else t_est)
     raise RuntimeError(f"{' '.join(cmd)}: never finished between kills")
 
 
@@ -228,10 +232,12 @@ def stage(
     t_ref = time.perf_counter() - t0
     row: dict = {"stage": name, "injected": 0, "survived": 0, "episodes": 0}
     row |= {"lost": [], "extra": [], "differs": []}
-    t1 = time.perf_counter()
+    t1, t_est = time.perf_counter(), t_ref
     while row["injected"] < kills:
         folder = base / f"{name}-{row['episodes']}"
-        n = run_with_kills(command(folder), rng, t_ref)
+        if row["episodes"] > 5 * kills:
+            raise RuntimeError(f"{name}: {row['injected']} kills in {row['episodes']} episodes")
+        n, t_est = run_with_kills(command(folder), rng, t_est)
         lost, extra, differs = compare(ref, folder)
         row["injected"] += n
         row["survived"] += n if not (lost or extra or differs) else 0
