@@ -58,6 +58,8 @@ class DataConfig(_Strict):
     max_train_images: int | None = Field(None, ge=1)  # the paper trains on 12,000
     max_val_images: int | None = Field(None, ge=1)
     hist_match_target: str | None = None  # a split name or image folder (target domain)
+    # training items cut from decoded windows cached once per dataset (docs/training.md)
+    cache: bool = False
     augment: AugmentConfig = AugmentConfig()
 
 

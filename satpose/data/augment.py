@@ -150,6 +150,17 @@ def in_plane_rotation_matrix(camera: Camera, theta: float) -> np.ndarray:
     return H[:2] / H[2, 2]
 
 
+def roll_pose(q: np.ndarray, r: np.ndarray, theta: float) -> tuple[np.ndarray, np.ndarray]:
+    """The label after a camera roll by ``theta`` (rad) about its optical axis (the
+    pixel map :func:`in_plane_rotation_matrix`): ``q' = q_z(theta) * q``,
+    ``r' = Rz(theta) r``."""
+    qz = quat_from_axis_angle(np.array([0.0, 0.0, 1.0]), np.asarray(theta))
+    q2 = multiply(qz, np.asarray(q, dtype=np.float64))
+    c, s = np.cos(theta), np.sin(theta)
+    r2 = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ np.asarray(r, dtype=np.float64)
+    return q2, r2
+
+
 @dataclass(frozen=True)
 class RotatedSample:
     """An image and its label after an in-plane rotation."""
@@ -186,10 +197,7 @@ def rotate_in_plane(
         raise ValueError(f"image is {w}x{h} but the camera is {camera.width}x{camera.height}")
     A = in_plane_rotation_matrix(camera, theta)
     img2 = cv2.warpAffine(image, A, (w, h), flags=cv2.INTER_LINEAR, borderValue=0)
-    qz = quat_from_axis_angle(np.array([0.0, 0.0, 1.0]), np.asarray(theta))
-    q2 = multiply(qz, np.asarray(q, dtype=np.float64))
-    c, s = np.cos(theta), np.sin(theta)
-    r2 = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ np.asarray(r, dtype=np.float64)
+    q2, r2 = roll_pose(q, r, theta)
     kp = project_points(keypoints_body, q2, r2, camera)
     mask2, box = None, None
     if mask is not None:

@@ -241,8 +241,9 @@ def _worker_init(plan: Plan, threads: int) -> None:
 
     from satpose.render.renderer import Renderer
 
-    os.environ.setdefault("LP_NUM_THREADS", str(threads))  # read when the context is made
-    cv2.setNumThreads(threads)
+    # read when the context is made; 0: rasterise in this thread, with no hand-off
+    os.environ.setdefault("LP_NUM_THREADS", str(threads if threads > 1 else 0))
+    cv2.setNumThreads(threads if threads > 1 else 0)  # 0: OpenCV runs sequentially
     _WORKER["plan"] = plan
     _WORKER["renderer"] = Renderer(plan.camera)
 

@@ -174,15 +174,35 @@ class PoseTrainDataset(Dataset):
             win = detector_window(box, (det_w, det_h), dcfg.refine_train_fill, rng_det)
             det = to_float(apply_crop(img, win))
             det_box = boxes_to_normalized(crop_box(box, win), det_w, det_h)
-        jitter = (d.crop_jitter, 2.0 * d.crop_jitter) if self.train and d.crop_jitter > 0 else None
-        crop = crop_window(box, self.cfg.crop_wh, scale=d.crop_scale, jitter=jitter, rng=rng)
-        patch = apply_crop(img, crop)
-        patch = augment_crop(patch, d.augment, rng) if self.train else to_float(patch)
-        t, q = encode_pose(q_lab, r_lab, crop, cam)
-        kp, kp_valid = keypoint_targets(q_lab, r_lab, cam, crop)
+        crop = self._pose_crop(box, rng)
         return {
             "det_image": torch.from_numpy(np.ascontiguousarray(det))[None],
             "det_box": torch.from_numpy(np.asarray(det_box, dtype=np.float32)),
+            **self._pose_item(i, apply_crop(img, crop), q_lab, r_lab, cam, crop, rng),
+        }
+
+    def _pose_crop(self, box: np.ndarray, rng: np.random.Generator) -> CropTransform:
+        """The pose crop about ``box``, jittered (from ``rng``) for training."""
+        d = self.cfg.data
+        jitter = (d.crop_jitter, 2.0 * d.crop_jitter) if self.train and d.crop_jitter > 0 else None
+        return crop_window(box, self.cfg.crop_wh, scale=d.crop_scale, jitter=jitter, rng=rng)
+
+    def _pose_item(
+        self,
+        i: int,
+        patch: np.ndarray,
+        q_lab: np.ndarray,
+        r_lab: np.ndarray,
+        cam: Camera,
+        crop: CropTransform,
+        rng: np.random.Generator,
+    ) -> dict[str, torch.Tensor]:
+        """The pose network's part of item ``i`` (see the module doc) from its 8-bit
+        crop ``patch``, augmented (from ``rng``) for training."""
+        patch = augment_crop(patch, self.cfg.data.augment, rng) if self.train else to_float(patch)
+        t, q = encode_pose(q_lab, r_lab, crop, cam)
+        kp, kp_valid = keypoint_targets(q_lab, r_lab, cam, crop)
+        return {
             "crop_image": torch.from_numpy(np.ascontiguousarray(patch, dtype=np.float32))[None],
             "t": torch.from_numpy(t[0].astype(np.float32)),
             "q": torch.from_numpy(q[0].astype(np.float32)),

@@ -120,7 +120,14 @@ class Trainer:
     def _build_data(self) -> None:
         cfg, sp = self.cfg, self.splits
         matcher = build_matcher(self.ds, cfg.data.hist_match_target)
-        self.train_ds = PoseTrainDataset(
+        dataset, extra = PoseTrainDataset, {}
+        if cfg.data.cache:
+            from satpose.training.cached_data import cached_dataset
+
+            dataset, extra = cached_dataset(
+                self.ds, sp, cfg, matcher, self.out, self.info, progress=self.show_progress
+            )
+        self.train_ds = dataset(
             sp.train,
             sp.train_split.image_path,
             self.ds.camera,
@@ -128,6 +135,7 @@ class Trainer:
             seed=cfg.seed,
             matcher=matcher,
             mask_path=sp.train_split.mask_path,
+            **extra,
         )
         bs = cfg.data.batch_size
         if len(self.train_ds) < bs * self.info.world_size:
