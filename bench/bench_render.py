@@ -5,7 +5,8 @@ stage per image, and the speed targets.
   steady   one Renderer in this process after a warm-up image: render, camera
            effects, JPEG and mask encoding (what a long run approaches per worker);
   dataset  render_dataset end to end: worker start-up, files, labels, merge;
-  stages   median milliseconds per image of each stage, black sky and Earth apart.
+  stages   median CPU milliseconds per image of each stage (every thread's), black
+           sky and Earth apart.
 
 The targets compare the all-cores dataset rate with the format-1 renderer's: the rates
 its speed issue measured on the idle 2-core development machine, or with --format1 a
@@ -75,7 +76,8 @@ def _box_and_visibility(lay, q, r, cam) -> None:
 
 
 def _stage_times(renderer, q, r, scene) -> dict[str, float]:
-    """Seconds of each stage of one image (each stage waits for its OpenGL work)."""
+    """CPU seconds of each stage of one image, the rasteriser's threads included (each
+    stage waits for its OpenGL work)."""
     import cv2
     import numpy as np
 
@@ -86,9 +88,9 @@ def _stage_times(renderer, q, r, scene) -> dict[str, float]:
     cam, times = renderer.camera, {}
 
     def clock(name, f, *a):
-        t0 = time.perf_counter()
+        t0 = time.process_time()  # CPU time of every thread: what a shared core pays
         out = f(*a)
-        times[name] = time.perf_counter() - t0
+        times[name] = time.process_time() - t0
         return out
 
     R, t = matrix_from_quat(np.asarray(q)), np.asarray(r)
@@ -104,7 +106,7 @@ def _stage_times(renderer, q, r, scene) -> dict[str, float]:
 
 
 def stages(size: tuple[int, int], n: int) -> dict[str, dict[str, float]]:
-    """Median ms per image of each stage, for black-sky and Earth images."""
+    """Median CPU ms per image of each stage, for black-sky and Earth images."""
     import numpy as np
 
     from satpose.geometry import Camera
@@ -212,7 +214,7 @@ def main() -> None:
     if not args.no_stages:
         for w, h in sizes:
             res = stages((w, h), 40)
-            print(f"stages at {w}x{h}, median ms per image (black sky / Earth):")
+            print(f"stages at {w}x{h}, median CPU ms per image (black sky / Earth):")
             for name in res["earth"]:
                 b, e = res["black"].get(name), res["earth"][name]
                 print(f"  {name:32s} {f'{b:.1f}' if b is not None else '-':>7} {e:7.1f}")
