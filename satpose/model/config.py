@@ -87,7 +87,10 @@ class DetectorConfig(BaseModel):
     here, so that run folders that do not name one load as they were written).
     ``input_size`` is (height, width); ``levels`` are the backbone levels fused (finer
     first; ``box_detector`` takes exactly two), ``channels`` the width of the fused
-    features.
+    features. The ``edge_detector`` raises its input to the power ``input_gamma``
+    first (0.5: the square root, which lifts the dark, shadowed faces off black sky);
+    with ``mask_head`` it also learns the spacecraft's mask at its output stride (a
+    dense training signal, where masks exist; unused at inference).
 
     Coarse-to-fine: after the pass on the downscaled whole image, ``refine_passes``
     more passes of the same network run on a full-resolution window about the last
@@ -115,6 +118,8 @@ class DetectorConfig(BaseModel):
     refine_train_fraction: float = Field(0.0, ge=0.0, le=1.0)
     refine_train_fill: tuple[float, float] = (0.2, 0.7)
     min_confidence: float = Field(0.25, ge=0.0, le=1.0)
+    input_gamma: float = Field(1.0, gt=0.0, le=1.0)
+    mask_head: bool = False
 
     @model_validator(mode="before")
     @classmethod

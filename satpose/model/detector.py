@@ -49,6 +49,8 @@ class BoxDetector(nn.Module):
         super().__init__()
         if len(cfg.levels) != 2:
             raise ValueError(f"box_detector fuses two levels (finer, coarser), got {cfg.levels}")
+        if cfg.input_gamma != 1.0 or cfg.mask_head:
+            raise ValueError("box_detector has no input_gamma and no mask_head")
         self.cfg = cfg
         self.backbone = feature_backbone(cfg.backbone, cfg.in_chans, cfg.levels, cfg.drop_path_rate)
         c_fine, c_coarse = self.backbone.feature_info.channels()

@@ -18,10 +18,14 @@ each within :data:`CONFIDENCE_RADIUS` cells of its expectation, the least of the
 four: near 1 for a sharp, single-peaked answer, low for a spread-out one (no
 spacecraft, or several candidates).
 
+With ``mask_head`` a fifth map learns the spacecraft's mask (binary cross-entropy
+against the mask's share of each cell): a dense signal beside the four edges, which
+speeds up learning from random weights; it is not used at inference.
+
 Outputs: in training mode the edge logits ``(lx (B, 2, w), ly (B, 2, h))`` (what the
-loss needs); in eval mode ``(B, 5)``: the box normalised to the input's edges
-(``x_n = (u + 0.5) / W``, see :func:`satpose.model.detector.boxes_to_normalized`)
-and the confidence.
+loss needs), then the mask logits ``(B, h, w)`` with ``mask_head``; in eval mode
+``(B, 5)``: the box normalised to the input's edges (``x_n = (u + 0.5) / W``, see
+:func:`satpose.model.detector.boxes_to_normalized`) and the confidence.
 """
 
 from __future__ import annotations
@@ -94,26 +98,30 @@ class EdgeDetector(nn.Module):
         chans = self.backbone.feature_info.channels()
         self.lateral = nn.ModuleList(nn.Conv2d(ci, c, 1) for ci in chans)
         self.tower = nn.Sequential(ConvBNAct(c, c), ConvBNAct(c, c))
-        self.head = nn.Conv2d(c, 4, 1)
+        self.head = nn.Conv2d(c, 5 if cfg.mask_head else 4, 1)
         # a zero head starts every distribution uniform (all four edges at the centre):
         # the divergence term of the loss pulls each to its side from the first step
         nn.init.zeros_(self.head.weight)
         nn.init.zeros_(self.head.bias)
 
-    def edge_logits(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """``lx (B, 2, w)``: left / right edge logits over columns; ``ly (B, 2, h)``:
-        top / bottom over rows, at the finest fused level's resolution."""
+    def maps(self, x: torch.Tensor) -> torch.Tensor:
+        """The head's logit maps ``(B, 4 or 5, h, w)`` at the finest fused level: left,
+        right, top and bottom edge, then (``mask_head``) the mask."""
+        if self.cfg.input_gamma != 1.0:
+            x = x.clamp_min(0.0) ** self.cfg.input_gamma
         feats = self.backbone(x * 2.0 - 1.0)
         y = self.lateral[-1](feats[-1])
         for f, lat in zip(reversed(feats[:-1]), reversed(self.lateral[:-1]), strict=True):
             y = F.interpolate(y, size=f.shape[-2:], mode="nearest") + lat(f)
-        m = self.head(self.tower(y)).float()  # (B, 4, h, w)
-        return torch.logsumexp(m[:, :2], dim=2), torch.logsumexp(m[:, 2:], dim=3)
+        return self.head(self.tower(y)).float()
 
     def forward(self, x: torch.Tensor):
-        lx, ly = self.edge_logits(x)
+        m = self.maps(x)
+        # lx (B, 2, w): left / right edge logits over columns; ly (B, 2, h): top /
+        # bottom over rows
+        lx, ly = torch.logsumexp(m[:, :2], dim=2), torch.logsumexp(m[:, 2:4], dim=3)
         if self.training:
-            return lx, ly
+            return (lx, ly, m[:, 4]) if self.cfg.mask_head else (lx, ly)
         return decode_edges(lx, ly)
 
 

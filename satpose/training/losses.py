@@ -112,13 +112,30 @@ def edge_detector_loss(
     return l1_weight * l1 + js
 
 
-def detector_output_loss(out, box_gt: torch.Tensor) -> torch.Tensor:
+def mask_loss(logits: torch.Tensor, mask: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    """Binary cross-entropy of mask logits ``(B, h, w)`` against each cell's share of a
+    mask ``(B, 1, H, W)`` (area-averaged to ``(h, w)``), over the ``valid (B,)``
+    images (0 without any)."""
+    target = F.adaptive_avg_pool2d(mask.float(), logits.shape[-2:])[:, 0]
+    per = F.binary_cross_entropy_with_logits(logits.float(), target, reduction="none")
+    v = valid.float()
+    return (per.mean((1, 2)) * v).sum() / v.sum().clamp_min(1.0)
+
+
+def detector_output_loss(
+    out, box_gt: torch.Tensor, mask: torch.Tensor | None = None, valid: torch.Tensor | None = None
+) -> torch.Tensor:
     """The detector's loss on its training-mode output: a box ``(B, 4)``
     (``box_detector``: :func:`detector_loss`) or edge logits ``(lx, ly)``
-    (``edge_detector``: :func:`edge_detector_loss`)."""
+    (``edge_detector``: :func:`edge_detector_loss`), plus :func:`mask_loss` of its
+    mask logits when it has a mask head (``(lx, ly, mask_logits)``) against ``mask``."""
     if isinstance(out, torch.Tensor):
         return detector_loss(out.float(), box_gt)
-    return edge_detector_loss(*out, box_gt)
+    loss = edge_detector_loss(out[0], out[1], box_gt)
+    if len(out) > 2 and mask is not None:
+        ok = valid if valid is not None else torch.ones(len(mask), device=mask.device)
+        loss = loss + mask_loss(out[2], mask, ok)
+    return loss
 
 
 def _cell_centres(n: int, stride: int, device) -> torch.Tensor:
@@ -205,5 +222,7 @@ def joint_loss(
         half = 0.5 * hm.shape[-1] * heatmap_stride
         l1, js = keypoint_loss(hm, target["kp"], target["kp_valid"], heatmap_stride, keypoint_sigma)
         lp = lp + cfg.keypoint_weight * (l1 / half + js)
-    ld = detector_output_loss(box_pred, target["det_box"])
+    ld = detector_output_loss(
+        box_pred, target["det_box"], target.get("det_mask"), target.get("det_mask_valid")
+    )
     return lp + cfg.detector_weight * ld, lp.detach(), ld.detach()

@@ -154,7 +154,7 @@ class Networks:
         with torch.autocast(device.type, dtype=amp, enabled=amp is not None):
             pred = self.pose_step(batch["crop_image"].to(device, non_blocking=True))
             nbox = self.detector_step(batch["det_image"].to(device, non_blocking=True))
-        keys = ("t", "q", "det_box", "kp", "kp_valid")
+        keys = ("t", "q", "det_box", "kp", "kp_valid", "det_mask", "det_mask_valid")
         target = {k: batch[k].to(device) for k in keys if k in batch}
         kcfg = cfg.model.pose.keypoints
         stride = getattr(self.pose, "heatmap_stride", 4)

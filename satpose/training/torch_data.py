@@ -7,7 +7,9 @@ Each item of :class:`PoseTrainDataset` holds
   full-resolution window about the jittered true box (what the detector's
   refinement passes see, :func:`detector_window`); ``det_box`` (4,): the true box
   normalised to that input's own edges
-  (:func:`satpose.model.detector.boxes_to_normalized`);
+  (:func:`satpose.model.detector.boxes_to_normalized`); for an ``edge_detector`` with
+  a mask head, ``det_mask`` (1, h, w): the spacecraft's mask resampled the same way
+  and ``det_mask_valid``: whether the label has a mask (rendered data does);
 - ``crop_image`` (1, S, S): the crop about the *jittered* true box (the stand-in
   for detector errors), augmented; ``t`` (3,) and ``q`` (4,): the pose in the
   crop-relative parameterisation of :mod:`satpose.model.pose_param`; ``crop`` (6,):
@@ -99,6 +101,10 @@ def keypoint_targets(
     return np.nan_to_num(uv).astype(np.float32), ok
 
 
+def _has_mask_head(dcfg) -> bool:
+    return dcfg.name == "edge_detector" and dcfg.mask_head
+
+
 class PoseTrainDataset(Dataset):
     """Training items for both networks from a list of labels (see the module doc)."""
 
@@ -132,21 +138,52 @@ class PoseTrainDataset(Dataset):
     def __len__(self) -> int:
         return len(self.labels)
 
-    def _rotate(self, label: Label, img: np.ndarray, cam: Camera, rng: np.random.Generator):
-        """A random in-plane rotation of the whole image with q, r and the box rotated
-        consistently (:func:`satpose.data.augment.random_in_plane_rotation`)."""
+    def _mask(self, label: Label, shape: tuple[int, ...]) -> np.ndarray | None:
+        """The label's spacecraft mask (bool, the image's size), None without one."""
+        mask_path = self.mask_path(label) if self.mask_path is not None else None
+        if mask_path is None or not Path(mask_path).is_file():
+            return None
+        mask = read_gray(mask_path) > 127
+        return mask if mask.shape == shape else None
+
+    def _rotate(self, label: Label, img: np.ndarray, cam: Camera, rng: np.random.Generator, mask):
+        """A random in-plane rotation of the whole image with q, r, the box and the mask
+        rotated consistently (:func:`satpose.data.augment.random_in_plane_rotation`)."""
         from satpose.data.augment import random_in_plane_rotation
 
-        mask = None
-        mask_path = self.mask_path(label) if self.mask_path is not None else None
-        if mask_path is not None and Path(mask_path).is_file():
-            mask = read_gray(mask_path) > 127
-            if mask.shape != img.shape:
-                mask = None
         rs = random_in_plane_rotation(
             img, label.q, label.r, cam, rng, self.cfg.data.augment.max_rotate_deg, mask=mask
         )
-        return rs.image, rs.q, rs.r, np.asarray(rs.bbox, dtype=np.float64)
+        return rs.image, rs.q, rs.r, np.asarray(rs.bbox, dtype=np.float64), rs.mask
+
+    def _detector_item(
+        self, i: int, img: np.ndarray, box: np.ndarray, mask: np.ndarray | None
+    ) -> dict[str, torch.Tensor]:
+        """``det_image``, ``det_box`` (see the module doc) and, for a detector with a
+        mask head, ``det_mask`` (the mask resampled like the image, float16) and
+        ``det_mask_valid`` (whether the label had a mask)."""
+        dcfg = self.cfg.model.detector
+        h, w = img.shape
+        det = detector_input(to_float(img), dcfg.input_size)
+        det_box = boxes_to_normalized(box, w, h)
+        win = None
+        # a stream of its own, so that the pose crop's draws do not depend on it
+        rng_det = np.random.default_rng([self.seed, self.epoch, int(i), 11])
+        if self.train and rng_det.random() < dcfg.refine_train_fraction:
+            det_h, det_w = dcfg.input_size
+            win = detector_window(box, (det_w, det_h), dcfg.refine_train_fill, rng_det)
+            det = to_float(apply_crop(img, win))
+            det_box = boxes_to_normalized(crop_box(box, win), det_w, det_h)
+        out = {
+            "det_image": torch.from_numpy(np.ascontiguousarray(det))[None],
+            "det_box": torch.from_numpy(np.asarray(det_box, dtype=np.float32)),
+        }
+        if _has_mask_head(dcfg):
+            m = np.zeros(img.shape, np.float32) if mask is None else mask.astype(np.float32)
+            m = detector_input(m, dcfg.input_size) if win is None else apply_crop(m, win)
+            out["det_mask"] = torch.from_numpy(m.astype(np.float16))[None]
+            out["det_mask_valid"] = torch.tensor(mask is not None)
+        return out
 
     def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
         label = self.labels[i]
@@ -162,22 +199,16 @@ class PoseTrainDataset(Dataset):
         d = self.cfg.data
         q_lab, r_lab = label.q, label.r
         aug = d.augment
-        if self.train and aug.enabled and aug.rotate_p > 0 and rng.random() < aug.rotate_p:
-            img, q_lab, r_lab, box = self._rotate(label, img, cam, rng)
-        dcfg = self.cfg.model.detector
-        det = detector_input(to_float(img), dcfg.input_size)
-        det_box = boxes_to_normalized(box, w, h)
-        # a stream of its own, so that the pose crop's draws do not depend on it
-        rng_det = np.random.default_rng([self.seed, self.epoch, int(i), 11])
-        if self.train and rng_det.random() < dcfg.refine_train_fraction:
-            det_h, det_w = dcfg.input_size
-            win = detector_window(box, (det_w, det_h), dcfg.refine_train_fill, rng_det)
-            det = to_float(apply_crop(img, win))
-            det_box = boxes_to_normalized(crop_box(box, win), det_w, det_h)
+        rotate = self.train and aug.enabled and aug.rotate_p > 0 and rng.random() < aug.rotate_p
+        mask = None
+        if rotate or _has_mask_head(self.cfg.model.detector):
+            mask = self._mask(label, img.shape)
+        if rotate:
+            img, q_lab, r_lab, box, mask = self._rotate(label, img, cam, rng, mask)
+        det_item = self._detector_item(i, img, box, mask)
         crop = self._pose_crop(box, rng)
         return {
-            "det_image": torch.from_numpy(np.ascontiguousarray(det))[None],
-            "det_box": torch.from_numpy(np.asarray(det_box, dtype=np.float32)),
+            **det_item,
             **self._pose_item(i, apply_crop(img, crop), q_lab, r_lab, cam, crop, rng),
         }
 

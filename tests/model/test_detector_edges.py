@@ -125,3 +125,27 @@ def test_a_tiny_edge_detector_fits_twenty_images():
         out = det.eval()(x).double().numpy()
     iou = bbox_iou(out[:, :4], gt.numpy())
     assert iou.mean() > 0.95, iou
+
+
+def test_the_mask_head_and_its_loss():
+    from satpose.training.losses import mask_loss
+
+    det = create_detector({**TINY, "mask_head": True, "input_gamma": 0.5})
+    x = torch.rand(2, 1, *TINY["input_size"])
+    lx, ly, m = det.train()(x)
+    assert m.shape == (2, 16, 24) and lx.shape == (2, 2, 24)
+    assert det.eval()(x).shape == (2, 5)  # the mask is not an inference output
+    mask = torch.zeros(2, 1, 64, 96)
+    mask[:, :, :32, :48] = 1.0  # the top-left quarter: 8 x 12 of the 16 x 24 cells
+    right = torch.full((2, 16, 24), -20.0)
+    right[:, :8, :12] = 20.0
+    ok = torch.tensor([True, True])
+    assert float(mask_loss(right, mask, ok)) < 1e-6
+    assert float(mask_loss(-right, mask, ok)) > 5.0
+    # an image without a mask does not count
+    half = torch.stack([right[0], -right[1]])
+    assert float(mask_loss(half, mask, torch.tensor([True, False]))) < 1e-6
+    assert float(mask_loss(half, mask, torch.tensor([False, False]))) == 0.0
+    gt = torch.tensor([[0.1, 0.1, 0.5, 0.5]] * 2)
+    with_mask = detector_output_loss((lx, ly, m), gt, mask, ok)
+    assert float(with_mask) > float(detector_output_loss((lx, ly), gt))

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -284,3 +285,56 @@ def test_predict_json_reports_the_confidence_and_flags_a_blank_image(tmp_path):
         assert [p["confidence"] for p in doc["predictions"]] == confs
         assert [p["flagged"] for p in doc["predictions"]] == flags
         assert all(np.isfinite(p["q"]).all() for p in doc["predictions"])
+
+
+def test_train_items_carry_the_mask_resampled_like_the_detector_input(tmp_path):
+    """With the edge detector's mask head the items hold the mask cut and resized the
+    same way as the image (whole image or window); a label without a mask file gives
+    an invalid, empty one."""
+    import cv2
+
+    from satpose.config import apply_overrides, load_preset
+    from satpose.data.labels import Label
+    from satpose.geometry import Camera
+    from satpose.training.torch_data import PoseTrainDataset
+
+    cam = Camera(400.0, 400.0, 159.5, 99.5, 320, 200)
+    img, true = _scene(320, 200, (150, 90, 173, 105))
+    cv2.imwrite(str(tmp_path / "a.png"), img)
+    cv2.imwrite(str(tmp_path / "m.png"), img)  # the rectangle is its own mask
+    q = np.array([1.0, 0.0, 0.0, 0.0])
+    labels = [
+        Label(f"a{i}.png", q, np.array([0.0, 0.0, 10.0]), extra={"bbox": true.tolist()})
+        for i in range(12)
+    ]
+    over = {
+        "model.detector.name": "edge_detector",
+        "model.detector.levels": [1, 2, 3, 4],
+        "model.detector.mask_head": True,
+        "model.detector.refine_train_fraction": 0.5,
+        "data.augment.enabled": False,
+    }
+    cfg = apply_overrides(load_preset("quick"), over)
+    ds = PoseTrainDataset(
+        labels,
+        lambda lb: tmp_path / "a.png",
+        cam,
+        cfg,
+        seed=3,
+        mask_path=lambda lb: tmp_path / "m.png",
+    )
+    for i in range(len(ds)):
+        item = ds[i]
+        assert item["det_mask"].dtype == torch.float16 and bool(item["det_mask_valid"])
+        np.testing.assert_allclose(
+            item["det_mask"].float().numpy(), item["det_image"].numpy(), atol=5e-3
+        )  # 8-bit windows, a float16 mask
+    ds_none = PoseTrainDataset(
+        labels,
+        lambda lb: tmp_path / "a.png",
+        cam,
+        cfg,
+        seed=3,
+        mask_path=lambda lb: tmp_path / "x.png",
+    )
+    assert not bool(ds_none[0]["det_mask_valid"]) and float(ds_none[0]["det_mask"].sum()) == 0.0
