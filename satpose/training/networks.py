@@ -117,12 +117,17 @@ class Networks:
             "scaler": self.scaler.state_dict(),
         }
 
-    def save_weights(self, out: Path, cfg: TrainConfig) -> None:
-        """``pose.safetensors`` and ``detector.safetensors`` with their configs."""
+    def save_weights(
+        self, out: Path, cfg: TrainConfig, kinds: tuple[str, ...] = ("pose", "detector")
+    ) -> None:
+        """``pose.safetensors`` and / or ``detector.safetensors`` (``kinds``) with their
+        configs."""
         for m, kind, conf in (
             (self.pose, "pose", cfg.model.pose),
             (self.detector, "detector", cfg.model.detector),
         ):
+            if kind not in kinds:
+                continue
             weights.save_weights(
                 out / f"{kind}.safetensors",
                 m.state_dict(),

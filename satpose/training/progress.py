@@ -36,6 +36,7 @@ class Progress:
     nonfinite_skipped: int = 0
     best_score: float = math.inf
     best_epoch: int = -1
+    best_iou: float = -math.inf  # the detector's: best validation mean IoU
     history: list[dict[str, Any]] = field(default_factory=list)
     end_step: int = 0  # where the schedule ends (lowered by runtime.fit_to_minutes)
     fitted: bool = False  # end_step was fitted to the time budget

@@ -6,7 +6,8 @@
     RUN/dataset.json           dataset path, layout, camera, splits used
     RUN/train_histogram.json   mean gray-level CDF of training images
     RUN/checkpoints/last.ckpt  the full training state (satpose.training.checkpoint)
-    RUN/pose.safetensors       best pose network; RUN/detector.safetensors with it
+    RUN/pose.safetensors       best pose network (validation SPEED score)
+    RUN/detector.safetensors   best detector (validation mean IoU)
     RUN/history.csv            one row per validation (HISTORY_COLUMNS)
     RUN/tb/                    TensorBoard logs
 

@@ -349,11 +349,18 @@ class Trainer:
         summ, _ = evaluate_labels(model, sp.val, sp.val_split, self.ds.camera, cfg, self.device)
         if self.fitter is not None:
             self.fitter.add_validation(time.monotonic() - t_val)
-        p, score = self.prog, summ["speed_score"]
+        p, score, iou = self.prog, summ["speed_score"], summ["table2"]["mean_iou"]
+        kinds: list[str] = []
         if score is not None and math.isfinite(score) and score < p.best_score:
             p.best_score, p.best_epoch = float(score), epoch
-            if self.info.is_main:
-                nets.save_weights(self.out, cfg)
+            kinds += ["pose"] if iou is not None else ["pose", "detector"]
+        # the detector is kept by its own measure: the pose network's score from random
+        # weights says nothing about the boxes
+        if iou is not None and math.isfinite(iou) and iou > p.best_iou:
+            p.best_iou = float(iou)
+            kinds.append("detector")
+        if kinds and self.info.is_main:
+            nets.save_weights(self.out, cfg, tuple(kinds))
         elapsed = round(time.monotonic() - self.t_start, 1)
         row = history_row(epoch, p.step, nets.lr, meter.means(), p.nonfinite_skipped, summ, elapsed)
         p.history.append(row)
