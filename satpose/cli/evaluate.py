@@ -7,6 +7,8 @@ from typing import Annotated
 
 import typer
 
+from satpose.cli.options import BatchSize, Device, Strict
+
 
 def command(
     run: Annotated[
@@ -31,12 +33,9 @@ def command(
     out: Annotated[
         Path | None, typer.Option(help="Output folder (default RUN/eval/SPLIT/).")
     ] = None,
-    device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
-    batch_size: Annotated[int, typer.Option(min=1)] = 16,
-    strict: Annotated[
-        bool,
-        typer.Option("--strict", help="Stop before the first step if any image is unusable."),
-    ] = False,
+    device: Device = "cpu",
+    batch_size: BatchSize = 16,
+    strict: Strict = False,
 ) -> None:
     """Run detector + crop + pose on a split of DATA, print Table II with the SPEED 2019
     and SPEED+ scores (and IoU and errors by background and by object size), and

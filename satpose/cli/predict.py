@@ -7,6 +7,8 @@ from typing import Annotated
 
 import typer
 
+from satpose.cli.options import BatchSize, Device, Strict
+
 
 def command(
     run: Annotated[
@@ -29,12 +31,9 @@ def command(
         bool,
         typer.Option("--hist-match/--no-hist-match", help="Match histograms to the training set."),
     ] = False,
-    device: Annotated[str, typer.Option(help="cpu or cuda.")] = "cpu",
-    batch_size: Annotated[int, typer.Option(min=1)] = 16,
-    strict: Annotated[
-        bool,
-        typer.Option("--strict", help="Stop at the first unusable image, writing nothing."),
-    ] = False,
+    device: Device = "cpu",
+    batch_size: BatchSize = 16,
+    strict: Strict = False,
 ) -> None:
     """Predict q (q_vbs2tango) and r (metres) for each image. OUT.csv has the Kelvins
     2019 layout (filename, q1..q4, r1..r3, no header); OUT.json adds boxes, timings

@@ -1,0 +1,13 @@
+"""Options that several subcommands take, written once."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+import typer
+
+Device = Annotated[str, typer.Option(help="cpu or cuda.")]
+BatchSize = Annotated[int, typer.Option(min=1, help="Images per batch.")]
+
+#: ``--strict``: the first unusable image ends the command (each says so in its help).
+Strict = Annotated[bool, typer.Option("--strict", help="Stop at the first unusable image.")]
