@@ -26,12 +26,10 @@ import torch
 
 from satpose.config import TrainConfig
 from satpose.data.augment import in_plane_rotation_matrix, roll_pose
-from satpose.data.labels import Label
 from satpose.data.layout import Dataset
 from satpose.data.preprocess import HistogramMatcher, to_float
 from satpose.errors import SatposeError
 from satpose.geometry import (
-    Camera,
     bbox_of_points,
     crop_box,
     project_points,
@@ -39,11 +37,12 @@ from satpose.geometry import (
 from satpose.model.detector import boxes_to_normalized
 from satpose.tango import KEYPOINTS
 from satpose.training.splits import TrainSplits
-from satpose.training.torch_data import PoseTrainDataset, detector_window
+from satpose.training.torch_data import PoseTrainDataset, _has_mask_head, detector_window
 from satpose.training.window_cache import (
     CachedRow,
     WindowCache,
     ensure_window_cache,
+    images_digest,
 )
 from satpose.training.windows import Level, cut, rotated_box, whole_image
 
@@ -51,34 +50,15 @@ from satpose.training.windows import Level, cut, rotated_box, whole_image
 class CachedPoseTrainDataset(PoseTrainDataset):
     """:class:`PoseTrainDataset`'s items from a :class:`WindowCache` of its labels."""
 
-    def __init__(
-        self,
-        labels: list[Label],
-        image_path,
-        camera: Camera,
-        cfg: TrainConfig,
-        *,
-        cache: WindowCache,
-        seed: int,
-        train: bool = True,
-        matcher: HistogramMatcher | None = None,
-        mask_path=None,
-    ) -> None:
-        super().__init__(
-            labels,
-            image_path,
-            camera,
-            cfg,
-            seed=seed,
-            train=train,
-            matcher=matcher,
-            mask_path=mask_path,
-        )
-        if len(cache) != len(self.labels):
-            raise SatposeError(f"{cache.folder}: {len(cache)} images, not {len(self.labels)}")
+    def __init__(self, *args: Any, cache: WindowCache, **kwargs: Any) -> None:
+        """:class:`PoseTrainDataset`'s arguments, and the cache of its labels."""
+        super().__init__(*args, **kwargs)
+        if cache.images != images_digest([self.image_path(lb) for lb in self.labels]):
+            raise SatposeError(f"{cache.folder}: a window cache of other images")
         self.cache = cache
         self.frame = cache.params.image_wh
-        self.cam = camera if camera.size == self.frame else camera.scaled(*self.frame)
+        cam = self.camera
+        self.cam = cam if cam.size == self.frame else cam.scaled(*self.frame)
 
     def _levels(self, row: CachedRow, mask: bool = False) -> list[Level]:
         mid, win = (row.masks["mid"], row.masks["win"]) if mask else (row.mid, row.win)
@@ -145,8 +125,7 @@ def cached_dataset(
 ) -> tuple[type[CachedPoseTrainDataset], dict[str, Any]]:
     """The trainer's dataset class and its extra argument (the window cache of the
     training labels, built first when needed) for ``data.cache: true``."""
-    dcfg = cfg.model.detector
-    masks = dcfg.name == "edge_detector" and bool(getattr(dcfg, "mask_head", False))
+    masks = _has_mask_head(cfg.model.detector)
     cache = ensure_window_cache(
         splits.train_split,
         splits.train,

@@ -51,7 +51,7 @@ from satpose.geometry import Camera, CropTransform, apply_crop
 from satpose.training.windows import RUNS, CacheParams, cache_params, mask_runs
 
 CACHE_DIR = ".satpose-cache"
-FORMAT = 1
+FORMAT = 2  # 2: complete.json names its images
 CHUNK = 32  # rows flushed (then marked filled) together
 PARAMS_FILE, COMPLETE_FILE, FILLED = "params.json", "complete.json", "filled"
 
@@ -187,8 +187,15 @@ def cache_entry(
     return row
 
 
-def _meta(key: str, params: CacheParams, n: int, fp: str) -> dict[str, Any]:
-    meta = {"format": FORMAT, "key": key, "n": n, "params": asdict(params), "fingerprint": fp}
+def images_digest(paths: Sequence[Path]) -> str:
+    """Which images, in which order, a cache's rows hold."""
+    return _sha("\n".join(str(p) for p in paths).encode())
+
+
+def _meta(key: str, params: CacheParams, sources: Sequence[CacheSource], fp: str) -> dict:
+    images = images_digest([s.image for s in sources])
+    meta = {"format": FORMAT, "key": key, "n": len(sources), "images": images}
+    meta.update(params=asdict(params), fingerprint=fp)
     return json.loads(json.dumps(meta))  # tuples as lists, as read back
 
 
@@ -231,7 +238,7 @@ def build_window_cache(
 
     from tqdm.auto import tqdm
 
-    meta = _meta(key, params, len(sources), fp)
+    meta = _meta(key, params, sources, fp)
     arrays = _allocate(Path(folder), meta, params)
     filled = arrays.pop(FILLED)
     todo = np.flatnonzero(filled == 0)
@@ -279,8 +286,9 @@ class WindowCache:
     """A complete cache, its arrays memory-mapped on first use in each process (a
     data-loader worker maps them itself: pickling carries the folder, not the data)."""
 
-    def __init__(self, folder: Path, params: CacheParams, n: int) -> None:
+    def __init__(self, folder: Path, params: CacheParams, n: int, images: str = "") -> None:
         self.folder, self.params, self.n = Path(folder), params, int(n)
+        self.images = images  # images_digest of its rows' images
         self._arrays: dict[str, np.ndarray] | None = None
 
     @classmethod
@@ -298,7 +306,7 @@ class WindowCache:
             raise CacheRefused(f"{folder}: stale window cache (images or masks changed)")
         p = {k: tuple(v) if isinstance(v, list) else v for k, v in rec["params"].items()}
         params = CacheParams(**p)
-        cache = cls(folder, params, n)
+        cache = cls(folder, params, n, str(rec.get("images", "")))
         cache.arrays()
         return cache
 

@@ -21,6 +21,7 @@ from satpose.data.boxes import label_box, mask_bbox  # noqa: E402
 from satpose.data.example import write_example_dataset  # noqa: E402
 from satpose.data.images import read_gray  # noqa: E402
 from satpose.data.layout import Dataset  # noqa: E402
+from satpose.errors import SatposeError  # noqa: E402
 from satpose.geometry import (  # noqa: E402
     Camera,
     CropTransform,
@@ -30,7 +31,8 @@ from satpose.geometry import (  # noqa: E402
 )
 from satpose.tango import KEYPOINTS  # noqa: E402
 from satpose.training import window_cache as wc  # noqa: E402
-from satpose.training.cached_data import CachedPoseTrainDataset  # noqa: E402
+from satpose.training.cached_data import CachedPoseTrainDataset, cached_dataset  # noqa: E402
+from satpose.training.splits import select_splits  # noqa: E402
 from satpose.training.torch_data import PoseTrainDataset  # noqa: E402
 from satpose.training.windows import (  # noqa: E402  # noqa: E402
     cache_params,
@@ -273,14 +275,28 @@ def test_unwritable_dataset_falls_back_to_run_folder(tmp_path, tiny_config):
 # --------------------------------------------------------------------------- items
 
 
+EDGE_MASKS = {
+    "model.detector.name": "edge_detector",
+    "model.detector.backbone": "mobilenetv3_small_050",
+    "model.detector.levels": [1, 2, 3, 4],
+    "model.detector.mask_head": True,
+}
+
+
 @pytest.mark.parametrize("rotate_p", [0.0, 1.0])
-def test_cached_items_match_image_items(data, tiny_config, tmp_path, rotate_p):
+@pytest.mark.parametrize("masks", [False, True])
+def test_cached_items_match_image_items(data, tiny_config, tmp_path, rotate_p, masks):
     over = {"data.augment.rotate_p": rotate_p, "model.detector.refine_train_fraction": 0.5}
-    cfg = tiny_config(**over)
-    cache = _ensure(data, cfg, tmp_path)
+    cfg = tiny_config(**over, **(EDGE_MASKS if masks else {}))
     ds = Dataset.open(data)
-    sp = ds.split("train")
-    args = (sp.labels, sp.image_path, ds.camera, cfg)
+    splits = select_splits(ds, cfg)
+    cls, extra = cached_dataset(ds, splits, cfg, None, tmp_path)
+    cache = extra["cache"]
+    assert cls is CachedPoseTrainDataset and cache.params.masks == masks
+    sp = splits.train_split
+    with pytest.raises(SatposeError, match="other images"):  # rows of other labels
+        CachedPoseTrainDataset(sp.labels, sp.image_path, ds.camera, cfg, cache=cache, seed=0)
+    args = (splits.train, sp.image_path, ds.camera, cfg)
     kw = {"seed": 4, "mask_path": sp.mask_path}
     a = PoseTrainDataset(*args, **kw)
     b = CachedPoseTrainDataset(*args, cache=cache, **kw)
@@ -302,8 +318,11 @@ def test_cached_items_match_image_items(data, tiny_config, tmp_path, rotate_p):
             if not rotate_p:
                 assert torch.equal(x["kp_valid"], y["kp_valid"])
                 assert (x["kp"] - y["kp"]).abs().max() < 1e-4
-            for k in ("crop_image", "det_image"):
-                assert (x[k] - y[k]).abs().mean() < (12 if rotate_p else 4) / 255, (i, k)
+            for k in ("crop_image", "det_image", "det_mask")[: 3 if masks else 2]:
+                assert (x[k] - y[k]).float().abs().mean() < (12 if rotate_p else 4) / 255, (i, k)
+            if masks:
+                assert bool(x["det_mask_valid"]) == bool(y["det_mask_valid"]) is True
+                assert float(y["det_mask"].max()) > 0.5
     assert len({b[i]["crop_image"].sum().item() for i in range(3)}) == 3
 
 
