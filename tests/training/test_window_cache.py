@@ -326,12 +326,26 @@ def test_cached_items_match_image_items(data, tiny_config, tmp_path, rotate_p, m
     assert len({b[i]["crop_image"].sum().item() for i in range(3)}) == 3
 
 
-def test_tiny_run_trains_from_the_cache(data, tiny_config, tmp_path):
-    from satpose.training.api import train
+def test_tiny_run_trains_from_the_cache_and_resumes_exactly(data, tiny_config, tmp_path):
+    from satpose.config import apply_overrides
+    from satpose.training.trainer import train_run
 
-    cfg = tiny_config(**{"data.cache": True, "optim.epochs": 1, "data.augment.rotate_p": 0.5})
-    res = train(data, tmp_path / "run", cfg, progress=False)
-    assert res.steps > 0
-    assert any((f / wc.COMPLETE_FILE).is_file() for f in (data / wc.CACHE_DIR).iterdir())
-    hist = (tmp_path / "run" / "history.csv").read_text().splitlines()
-    assert len(hist) == 2 and "nan" not in hist[1]
+    cfg = tiny_config(**{"data.cache": True, "data.augment.rotate_p": 0.5})
+    straight = train_run(data, tmp_path / "a", cfg, progress=False)
+    assert straight.finished and straight.steps > 2
+    built = [f for f in (data / wc.CACHE_DIR).iterdir() if (f / wc.COMPLETE_FILE).is_file()]
+    assert built and straight.models
+    stamps = {f: (f / wc.COMPLETE_FILE).stat().st_mtime_ns for f in built}
+    part = train_run(
+        data, tmp_path / "b", apply_overrides(cfg, {"runtime.max_steps": 1}), progress=False
+    )
+    assert part.stopped_by == "max_steps"
+    rest = train_run(data, tmp_path / "b", cfg, progress=False)
+    assert rest.finished and rest.steps == straight.steps
+    for name, net in straight.models.items():
+        a, b = net.state_dict(), rest.models[name].state_dict()
+        assert all(torch.equal(a[k], b[k]) for k in a), f"resumed {name} differs"
+    # the later runs found the cache built
+    assert {f: (f / wc.COMPLETE_FILE).stat().st_mtime_ns for f in built} == stamps
+    hist = (tmp_path / "b" / "history.csv").read_text().splitlines()
+    assert len(hist) == 3 and "nan" not in hist[-1]
