@@ -4,8 +4,9 @@ training items are cut from small memory-mapped arrays instead of full JPEGs.
 Per training image (one row of each ``.npy`` file, memory-mapped):
 
 - ``det``: the whole image resized (area) to the detector input, uint8 ``(h, w)``;
-- ``mid``: the whole image at ``CacheParams.mid_scale`` (detector-window scale: the
-  refinement windows that leave ``win`` are cut from it without enlarging it);
+- ``mid``: the whole image at the detector's width over ``window_px`` (the scale of
+  a detector window as wide as ``win``): refinement windows that leave ``win`` are
+  cut from it;
 - ``win``: a square window about the true box, ``window_scale`` times its larger
   side (never under ``window_px`` image pixels, so small objects keep full
   resolution), resampled to ``window_px``; its :class:`CropTransform` in ``window``;
@@ -231,9 +232,10 @@ def build_window_cache(
     *,
     matcher: HistogramMatcher | None = None,
     progress: bool = True,
-    threads: int = 2,
+    threads: int | None = None,
 ) -> None:
-    """Fill (or finish filling) the cache in ``folder``, then mark it complete."""
+    """Fill (or finish filling) the cache in ``folder``, then mark it complete
+    (``threads``: decoding threads, default one per CPU core up to 8)."""
     from concurrent.futures import ThreadPoolExecutor
 
     from tqdm.auto import tqdm
@@ -250,6 +252,7 @@ def build_window_cache(
         disable=not progress,
     )
     # decoding and resampling release the GIL: threads share the work
+    threads = threads or min(8, os.cpu_count() or 1)
     with bar, ThreadPoolExecutor(max(1, threads)) as pool:
         for start in range(0, len(todo), CHUNK):
             rows = todo[start : start + CHUNK]

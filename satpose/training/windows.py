@@ -2,8 +2,8 @@
 
 A cached level is an image and the full-image :class:`CropTransform` it holds
 (``win``: a window about the box; ``mid``: the whole image at a lower scale;
-:class:`CacheParams` their sizes, from the training config). A
-full-image crop ``C`` lies in level ``W``'s pixels as :func:`in_window` ``(C, W)``;
+:class:`CacheParams` their sizes, from the training config). A full-image crop
+``C`` lies in level ``W``'s pixels as :func:`in_window` ``(C, W)``;
 :func:`cut` takes a crop, or a crop of the image warped by an in-plane rotation's
 pixel map, from the finest level that holds it. :func:`mask_runs` /
 :func:`rotated_box`: a mask kept as its runs of pixels per row, and the box of the
@@ -22,6 +22,7 @@ from satpose.config import TrainConfig
 from satpose.geometry import CropTransform, apply_crop, crop_window
 
 RUNS = 4  # runs of mask pixels kept per row (rendered Tango masks have up to 3)
+Level = tuple[np.ndarray, CropTransform]  # an image and the full-image window it holds
 
 
 @dataclass(frozen=True)
@@ -102,9 +103,6 @@ def mask_runs(mask: np.ndarray | None, height: int) -> np.ndarray:
     return runs
 
 
-Level = tuple[np.ndarray, CropTransform]  # an image and the full-image window it holds
-
-
 def _affine3(m: np.ndarray) -> np.ndarray:
     return np.vstack([np.asarray(m, dtype=np.float64), [0.0, 0.0, 1.0]])
 
@@ -182,8 +180,8 @@ def _clip_segments(p0: np.ndarray, p1: np.ndarray, lo: np.ndarray, hi: np.ndarra
 
 def rotated_box(runs: np.ndarray, rot: np.ndarray, frame: tuple[int, int]) -> np.ndarray | None:
     """Box (pixel edges) of a mask given by its runs of pixels per row ``(h, k, 2)``
-    (:func:`mask_runs`) after the 2x3 pixel map
-    ``rot``, within the ``(w, h)`` frame; None without mask pixels in the frame.
+    (:func:`mask_runs`) after the 2x3 pixel map ``rot``, within the ``(w, h)`` frame;
+    None without mask pixels in the frame.
 
     Each run of pixel squares is mapped as its centre line plus the mapped half
     pixel: the box of the rotated mask to within a pixel, like
