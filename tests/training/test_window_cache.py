@@ -287,7 +287,7 @@ EDGE_MASKS = {
 @pytest.mark.parametrize("masks", [False, True])
 def test_cached_items_match_image_items(data, tiny_config, tmp_path, rotate_p, masks):
     over = {"data.augment.rotate_p": rotate_p, "model.detector.refine_train_fraction": 0.5}
-    cfg = tiny_config(**over, **(EDGE_MASKS if masks else {}))
+    cfg = tiny_config(**over, **(EDGE_MASKS if masks else {"model.detector.mask_head": False}))
     ds = Dataset.open(data)
     splits = select_splits(ds, cfg)
     cls, extra = cached_dataset(ds, splits, cfg, None, tmp_path)
