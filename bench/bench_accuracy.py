@@ -135,8 +135,9 @@ def step_time_split(cfg, data: Path, n: int = 32) -> dict[str, float]:
     for s in range(0, n, bs):
         t0 = time.perf_counter()
         out = pose(x[s : s + bs])
-        box = det(xd[s : s + bs])
-        loss = sum(v.float().mean() for v in out.values()) + box.float().mean()
+        box = det(xd[s : s + bs])  # a tensor, or the edge detector's tuple of logits
+        parts = box if isinstance(box, tuple) else (box,)
+        loss = sum(v.float().mean() for v in (*out.values(), *parts))
         t1 = time.perf_counter()
         loss.backward()
         t2 = time.perf_counter()
