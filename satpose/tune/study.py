@@ -90,6 +90,34 @@ class HeartbeatJournalStorage(JournalStorage, BaseHeartbeat):
         return self._callback
 
 
+class HeartbeatRDBStorage(RDBStorage):
+    """Optuna's RDB storage, where a trial whose worker died before its first heartbeat
+    also goes stale: Optuna skips a running trial without a heartbeat, which would then
+    stay running for ever and keep the other workers waiting for it."""
+
+    def _get_stale_trial_ids(self, study_id: int) -> list[int]:
+        stale = super()._get_stale_trial_ids(study_id)
+        grace = self.grace_period or 2 * (self.heartbeat_interval or 1)
+        return stale + _never_started(self, study_id, grace, set(stale))
+
+
+def _never_started(storage: BaseStorage, study_id: int, grace: float, skip: set[int]) -> list[int]:
+    """Running trials that never reached the objective (no :data:`WORKER` attribute, set
+    at its first line, just after the heartbeat thread starts) though they were
+    created more than ``grace`` seconds ago: their worker died first."""
+    from datetime import datetime, timedelta
+
+    now = datetime.now()
+    return [
+        t._trial_id
+        for t in storage.get_all_trials(study_id, deepcopy=False, states=(TrialState.RUNNING,))
+        if t._trial_id not in skip
+        and WORKER not in t.user_attrs
+        and t.datetime_start is not None
+        and now - t.datetime_start > timedelta(seconds=grace)
+    ]
+
+
 def _with_installed_driver(url: str) -> str:
     """``postgresql://`` means psycopg (3) to SQLAlchemy 2.1; satpose's ``postgres`` extra
     installs psycopg2, so use it when psycopg is missing."""
@@ -124,7 +152,7 @@ def open_storage(url: str, cfg: StudyConfig) -> BaseStorage:
             Path(url.removeprefix("sqlite:///")).parent.mkdir(parents=True, exist_ok=True)
             engine_kwargs = {"connect_args": {"timeout": 60}}  # the heartbeat thread writes too
         try:
-            return RDBStorage(
+            return HeartbeatRDBStorage(
                 url,
                 engine_kwargs=engine_kwargs,
                 heartbeat_interval=cfg.heartbeat_interval,

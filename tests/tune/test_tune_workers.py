@@ -78,12 +78,17 @@ def _trials(cfg: Path, study: str, storage: str) -> list:
 
 
 def _running_trial_of(pid: int, cfg: Path, study: str, storage: str):  # noqa: ANN202
-    """The trial that worker ``pid`` is evaluating (parameters chosen), if any."""
+    """The trial that worker ``pid`` is evaluating (parameters chosen), if any, and
+    only if it started less than 1 s ago: part of its evaluation is still to come, so
+    a kill sent now lands in it even on a loaded machine."""
+    from datetime import datetime
+
     for t in _trials(cfg, study, storage):
         if (
             t.state == RUNNING
             and t.user_attrs.get("worker", "").endswith(f":{pid}")
             and len(t.params) == 2
+            and (datetime.now() - t.datetime_start).total_seconds() < 1.0
         ):
             return t
     return None
