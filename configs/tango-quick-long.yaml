@@ -20,7 +20,11 @@ model:
     refine_passes: 1
     refine_scale: 2.0
     refine_train_fraction: 0.5
+    refine_train_fill: [0.2, 0.7]  # as the run was started (the quick preset's differ)
+    input_gamma: 1.0
+    mask_head: false
 optim:
+  detector_lr: null
   epochs: 60
   warmup_fraction: 0.005
 runtime:

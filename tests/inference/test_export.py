@@ -32,6 +32,13 @@ TINY = {
     "model.pose.d_model": 16,
     "model.pose.dim_feedforward": 32,
     "model.pose.head_hidden": 32,
+    # the box_detector on tinynet_e, whose sensitivity the tolerances below were set
+    # for (the edge detector's export: tests/model/test_detector_export.py)
+    "model.detector.name": "box_detector",
+    "model.detector.backbone": "tinynet_e",
+    "model.detector.levels": [2, 3],
+    "model.detector.input_gamma": 1.0,
+    "model.detector.mask_head": False,
     "model.detector.input_size": [80, 128],
     "model.detector.channels": 8,
     "model.detector.refine_passes": 1,

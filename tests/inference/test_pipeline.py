@@ -61,7 +61,13 @@ def scene(n: int, seed: int = 0) -> list[np.ndarray]:
 
 
 def test_settings_from_config_and_export_agree(tiny_config):
-    cfg = tiny_config(**{"model.detector.refine_passes": 1, "data.crop_scale": 1.3})
+    cfg = tiny_config(
+        **{
+            "model.detector.refine_passes": 1,
+            "model.detector.refine_scale": 2.0,
+            "data.crop_scale": 1.3,
+        }
+    )
     s = PipelineSettings.from_config(cfg)
     export = {
         "detector": {"input_size": [48, 80], "refine_passes": 1, "refine_scale": 2.0},

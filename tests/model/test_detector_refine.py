@@ -167,7 +167,12 @@ def test_train_items_mix_windows_and_whole_images(tmp_path):
     ]
     cfg = apply_overrides(
         load_preset("quick"),
-        {"model.detector.refine_train_fraction": 0.5, "data.augment.enabled": False},
+        {
+            "model.detector.refine_train_fraction": 0.5,
+            "model.detector.refine_train_fill": [0.2, 0.7],
+            "model.detector.input_size": list(DET_HW),
+            "data.augment.enabled": False,
+        },
     )
     ds = PoseTrainDataset(labels, lambda lb: tmp_path / "a.png", cam, cfg, seed=3)
     full = boxes_to_normalized(true, 320, 200)

@@ -42,13 +42,24 @@ model:
     head_hidden: 128
     head_dropout: 0.0
   detector:
-    backbone: tinynet_e
-    input_size: [80, 128]
-    channels: 32
+    # the edge detector: the box's edges as four 1-D distributions (docs/model.md), on
+    # MobileNetV3-small, levels at strides 4-32 fused to stride 4, the whole image at
+    # 256 x 160 (the spacecraft 10-150 px wide there); bench/bench_detector.py measured
+    # it against the earlier box_detector (tinynet_e at 128 x 80) in this preset
+    name: edge_detector
+    backbone: mobilenetv3_small_100
+    input_size: [160, 256]
+    levels: [1, 2, 3, 4]
+    channels: 48
+    input_gamma: 0.5  # the square root of the image: shadowed faces off black sky
+    mask_head: true  # also learns the mask (rendered data has one): learns faster
     refine_passes: 1  # a second pass on a full-resolution window about the first box
+    refine_scale: 1.6  # that window: 1.6 x the first box's larger side
     refine_train_fraction: 0.5  # half the detector's inputs are such windows
+    refine_train_fill: [0.45, 0.8]  # the object's share of a training window's side
 optim:
   lr: 1.0e-3
+  detector_lr: 2.0e-3  # the detector's own learning rate
   weight_decay: 1.0e-4
   schedule: cosine
   warmup_fraction: 0.03
