@@ -14,13 +14,8 @@ pytest.importorskip("onnxruntime")
 from satpose.geometry import Camera  # noqa: E402
 
 CAM = Camera.speed().scaled(320, 200)
-TINY = {
+EDGE = {
     "model.pose.heads": ["transformer"],
-    "model.pose.backbone": "tinynet_e",
-    "model.pose.input_size": [48, 48],
-    "model.pose.d_model": 16,
-    "model.pose.dim_feedforward": 32,
-    "model.pose.head_hidden": 32,
     "model.detector.name": "edge_detector",
     "model.detector.backbone": "mobilenetv3_small_050",
     "model.detector.levels": [1, 2, 3, 4],
@@ -33,14 +28,14 @@ TINY = {
 }
 
 
-def _untrained_run(folder):
+def _untrained_run(folder, tiny: dict):
     import torch
 
     from satpose.config import apply_overrides, load_preset
     from satpose.model.registry import create_detector, create_pose_net
     from satpose.model.weights import save_weights
 
-    cfg = apply_overrides(load_preset("quick"), TINY)
+    cfg = apply_overrides(load_preset("quick"), {**tiny, **EDGE})
     torch.manual_seed(0)
     det, pose = create_detector(cfg.model.detector), create_pose_net(cfg.model.pose)
     torch.nn.init.normal_(det.head.weight, std=0.5)  # boxes that depend on the image
@@ -52,12 +47,12 @@ def _untrained_run(folder):
     return folder
 
 
-def test_edge_detector_exports_with_its_confidence(tmp_path):
+def test_edge_detector_exports_with_its_confidence(tmp_path, tiny_overrides):
     from satpose.inference.export import export_run
     from satpose.inference.onnx_backend import EXPORT_FILE, session
     from satpose.inference.predict import Predictor
 
-    run = _untrained_run(tmp_path / "run")
+    run = _untrained_run(tmp_path / "run", tiny_overrides)
     res = export_run(run, tmp_path / "onnx", exporter="torchscript")
     assert res.max_abs_diff is not None and res.max_abs_diff < 1e-4
     meta = json.loads((tmp_path / "onnx" / EXPORT_FILE).read_text())

@@ -320,26 +320,17 @@ def test_train_items_carry_the_mask_resampled_like_the_detector_input(tmp_path):
         "data.augment.enabled": False,
     }
     cfg = apply_overrides(load_preset("quick"), over)
-    ds = PoseTrainDataset(
-        labels,
-        lambda lb: tmp_path / "a.png",
-        cam,
-        cfg,
-        seed=3,
-        mask_path=lambda lb: tmp_path / "m.png",
-    )
+
+    def dataset(mask_name: str) -> PoseTrainDataset:
+        image, mask = (lambda lb: tmp_path / "a.png"), (lambda lb: tmp_path / mask_name)
+        return PoseTrainDataset(labels, image, cam, cfg, seed=3, mask_path=mask)
+
+    ds = dataset("m.png")
     for i in range(len(ds)):
         item = ds[i]
         assert item["det_mask"].dtype == torch.float16 and bool(item["det_mask_valid"])
         np.testing.assert_allclose(
             item["det_mask"].float().numpy(), item["det_image"].numpy(), atol=5e-3
         )  # 8-bit windows, a float16 mask
-    ds_none = PoseTrainDataset(
-        labels,
-        lambda lb: tmp_path / "a.png",
-        cam,
-        cfg,
-        seed=3,
-        mask_path=lambda lb: tmp_path / "x.png",
-    )
+    ds_none = dataset("missing.png")
     assert not bool(ds_none[0]["det_mask_valid"]) and float(ds_none[0]["det_mask"].sum()) == 0.0
