@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import json
-import shutil
 from pathlib import Path
 
 import pytest
@@ -20,15 +19,6 @@ def fake_zoo(tmp_path, monkeypatch) -> Path:
     d.mkdir()
     monkeypatch.setattr(zoo, "ZOO_DIR", d)
     return d
-
-
-def _ship(run: Path, zoo_dir: Path, name: str, card: dict) -> Path:
-    dest = zoo_dir / name
-    dest.mkdir()
-    for f in ("config.yaml", "dataset.json", "detector.safetensors", "pose.safetensors"):
-        shutil.copyfile(run / f, dest / f)
-    (dest / zoo.CARD).write_text(json.dumps(card))
-    return dest
 
 
 def test_names_resolve_and_paths_win(fake_zoo, tmp_path) -> None:
@@ -56,8 +46,18 @@ def test_shipped_model_predicts_lists_and_fine_tunes(
 
     data = write_example_dataset(tmp_path / "ds", layout="speed", n_train=6, n_test=2)
     cfg = tiny_config(**{"optim.epochs": 1})
+    from satpose.evaluation.evaluate import evaluate_run
+    from satpose.zoo.ship import ship
+
     train(data, tmp_path / "run", cfg, progress=False)
-    shipped = _ship(tmp_path / "run", fake_zoo, "tango-test", {"summary": "a test model"})
+    ev = evaluate_run(tmp_path / "run", data, split="train", progress=False)
+    card = {"summary": "a test model", "data": "6 renders", "metrics": ev.summary}
+    shipped = ship(tmp_path / "run", "tango-test", card)
+    assert shipped == fake_zoo / "tango-test"
+    written = json.loads((shipped / zoo.CARD).read_text())
+    assert written["metrics"]["evaluated on"].startswith(f"{ev.summary['n']} images")
+    assert "steps" in written["training"]
+    assert json.loads((shipped / "dataset.json").read_text())["path"] == "ds"  # no machine path
     assert [m.name for m in zoo.shipped_models()] == ["tango-test"]
     assert zoo.resolve_run("tango-test") == shipped and zoo.is_shipped(shipped)
 
@@ -75,7 +75,8 @@ def test_shipped_model_predicts_lists_and_fine_tunes(
 
     # a fine-tune at a vanishing learning rate keeps the shipped weights (BatchNorm statistics
     # aside): they were loaded, not drawn at random
-    ft = apply_overrides(cfg, {"weights": "tango-test", "optim.lr": 1e-30})
+    vanish = {"optim.lr": 1e-30, "optim.detector_lr": 1e-30}
+    ft = apply_overrides(cfg, {"weights": "tango-test", **vanish})
     train(data, tmp_path / "ft", ft, progress=False)
     for kind in ("pose", "detector"):
         a, _ = load_weights(shipped / f"{kind}.safetensors", kind=kind)

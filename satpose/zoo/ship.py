@@ -1,0 +1,89 @@
+"""Make a shipped model from a run folder (for the project's maintainers):
+
+    python -m satpose.zoo.ship RUN NAME --data "..." --command "..." [--metrics M.json]
+
+copies the run's best networks and records into ``satpose/zoo/NAME/`` (or ``--dest``)
+and writes ``card.json``: how the model was made (data, command, steps, wall time) and
+the Table II numbers of ``--metrics`` (a ``metrics.json`` of ``satpose evaluate``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+from pathlib import Path
+
+from satpose.errors import SatposeError
+from satpose.fileio import atomic_write_text, read_json
+from satpose.zoo import CARD, ZOO_DIR
+
+FILES = ("config.yaml", "detector.safetensors", "pose.safetensors", "train_histogram.json")
+
+
+def _metric_lines(metrics: dict) -> dict[str, str]:
+    """The card's accuracy lines from a ``metrics.json`` (one per pose method)."""
+    where = f"{metrics.get('n')} images of {Path(str(metrics.get('dataset', ''))).name}"
+    out = {"evaluated on": f"{where} ({metrics.get('split', '')})"}
+    t2 = metrics.get("table2", {})
+    out["IoU mean / median"] = f"{t2.get('mean_iou')} / {t2.get('median_iou')}"
+    for name, s in (metrics.get("methods") or {"reported": metrics}).items():
+        out[f"{name}: median rotation error (deg)"] = str(s["table2"].get("median_rot_deg"))
+        out[f"{name}: median relative translation error"] = str(s.get("median_t_rel"))
+        out[f"{name}: share of rotation errors over 90 deg"] = str(s.get("share_rot_over_90"))
+    return out
+
+
+def ship(run: Path, name: str, card: dict, *, dest: Path | None = None) -> Path:
+    """Copy ``run``'s networks and records to the shipped model ``name``; returns its
+    folder. ``card`` holds ``summary``, ``data``, ``command`` and optionally
+    ``metrics`` (a ``metrics.json`` dict, turned into readable lines)."""
+    run = Path(run)
+    folder = Path(dest) if dest is not None else ZOO_DIR / name
+    missing = [f for f in FILES[:3] if not (run / f).is_file()]
+    if missing:
+        raise SatposeError(f"{run}: not a finished run folder (missing {', '.join(missing)})")
+    folder.mkdir(parents=True, exist_ok=True)
+    for f in FILES:
+        if (run / f).is_file():
+            shutil.copyfile(run / f, folder / f)
+    record = read_json(run / "dataset.json")
+    # the training data's own path is of the machine that trained: not shipped
+    record["path"] = Path(str(record.get("path", ""))).name
+    atomic_write_text(folder / "dataset.json", _json(record))
+    history = run / "history.csv"
+    rows = history.read_text().strip().splitlines()[1:] if history.is_file() else []
+    full = dict(card)
+    if rows:
+        last = rows[-1].split(",")
+        full.setdefault("training", f"{len(rows)} validations, {last[1]} steps, {last[-1]} s")
+    if "metrics" in full and isinstance(full["metrics"], dict) and "table2" in full["metrics"]:
+        full["metrics"] = _metric_lines(full["metrics"])
+    atomic_write_text(folder / CARD, _json(full))
+    return folder
+
+
+def _json(d: dict) -> str:
+    import json
+
+    return json.dumps(d, indent=2) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("run", type=Path)
+    ap.add_argument("name")
+    ap.add_argument("--summary", default="")
+    ap.add_argument("--data", default="", help="what it was trained on")
+    ap.add_argument("--command", default="", help="the command that trained it")
+    ap.add_argument("--metrics", type=Path, help="metrics.json of `satpose evaluate`")
+    ap.add_argument("--dest", type=Path, help="folder to write (default satpose/zoo/NAME)")
+    a = ap.parse_args(argv)
+    card = {"summary": a.summary, "data": a.data, "command": a.command}
+    if a.metrics is not None:
+        card["metrics"] = read_json(a.metrics)
+    print(ship(a.run, a.name, card, dest=a.dest))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
