@@ -40,6 +40,6 @@ $py -m satpose evaluate "$work/run" "$work/test" --split test --device cuda --ou
 $py -m satpose.zoo.ship "$work/run" tango-quick --dest "$out/tango-quick" \
   --summary "the quick preset's networks (edge detector; MobileNetV3-small pose network with the transformer and keypoint heads), trained on one GPU" \
   --data "20,000 renders: satpose render DATA --train 20000 --size 960x600 --seed 2001" \
-  --command "satpose ${cmd[*]}" --metrics "$work/eval/metrics.json"
+  --command "satpose ${cmd[*]//$work\//}" --metrics "$work/eval/metrics.json"
 cp "$work/run/history.csv" "$out/tango-quick/"
 echo "total: $(( $(date +%s) - t0 )) s"
