@@ -48,6 +48,9 @@ HISTORY_COLUMNS = (
     "val_median_rot_deg",
     "val_median_t_rel",
     "val_mean_t_m",
+    "val_share_rot_over_90",
+    "val_median_rot_deg_transformer",  # each pose method alone (a network with both
+    "val_median_rot_deg_keypoints",  # heads reports the fused pose above)
     "time_s",
 )
 
@@ -166,6 +169,11 @@ def history_row(
     and the validation ``summary`` (:func:`satpose.metrics.summarize` keys, with
     ``mean_iou_coarse``)."""
     t2 = summary["table2"]
+    methods = summary.get("methods") or {}
+
+    def method_rot(name: str) -> float | None:
+        return methods[name]["table2"]["median_rot_deg"] if name in methods else None
+
     return {
         "epoch": epoch,
         "step": step,
@@ -181,5 +189,8 @@ def history_row(
         "val_median_rot_deg": t2["median_rot_deg"],
         "val_median_t_rel": summary["median_t_rel"],
         "val_mean_t_m": t2["mean_t_m"],
+        "val_share_rot_over_90": summary.get("share_rot_over_90"),
+        "val_median_rot_deg_transformer": method_rot("transformer"),
+        "val_median_rot_deg_keypoints": method_rot("keypoints"),
         "time_s": time_s,
     }
