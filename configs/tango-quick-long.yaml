@@ -23,6 +23,7 @@ model:
     refine_train_fill: [0.2, 0.7]  # as the run was started (the quick preset's differ)
     input_gamma: 1.0
     mask_head: false
+    min_confidence: 0.25
 optim:
   detector_lr: null
   epochs: 60

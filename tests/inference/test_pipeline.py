@@ -65,6 +65,7 @@ def test_settings_from_config_and_export_agree(tiny_config):
         **{
             "model.detector.refine_passes": 1,
             "model.detector.refine_scale": 2.0,
+            "model.detector.min_confidence": 0.25,
             "data.crop_scale": 1.3,
         }
     )

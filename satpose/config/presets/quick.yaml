@@ -57,6 +57,9 @@ model:
     refine_scale: 1.6  # that window: 1.6 x the first box's larger side
     refine_train_fraction: 0.5  # half the detector's inputs are such windows
     refine_train_fill: [0.45, 0.8]  # the object's share of a training window's side
+    # flagged below: 97 % of images without a spacecraft, 15 % of test images (their
+    # mean IoU 0.30) after the 15 minutes (bench/bench_detector.py)
+    min_confidence: 0.1
 optim:
   lr: 1.0e-3
   detector_lr: 2.0e-3  # the detector's own learning rate
