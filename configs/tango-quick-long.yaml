@@ -10,22 +10,7 @@ data:
   augment:
     rotate_p: 0.5
     photometric_p: 0.3
-model:
-  detector:  # the edge detector (box edges as 1-D distributions) on MobileNetV3-small
-    name: edge_detector
-    backbone: mobilenetv3_small_100
-    input_size: [160, 256]
-    levels: [1, 2, 3, 4]
-    channels: 48
-    refine_passes: 1
-    refine_scale: 2.0
-    refine_train_fraction: 0.5
-    refine_train_fill: [0.2, 0.7]  # as the run was started (the quick preset's differ)
-    input_gamma: 1.0
-    mask_head: false
-    min_confidence: 0.25
 optim:
-  detector_lr: null
   epochs: 60
   warmup_fraction: 0.005
 runtime:
