@@ -94,6 +94,8 @@ class LossConfig(_Strict):
     beta: float = Field(0.01, gt=0.0)  # smooth-L1 knee of the translation loss
     detector_weight: float = Field(1.0, ge=0.0)
     keypoint_weight: float = Field(1.0, ge=0.0)  # the keypoint head's loss (when it has one)
+    # the edge detector's mask-head loss, in the detector term (when it has a mask head)
+    mask_weight: float = Field(1.0, ge=0.0)
 
 
 class RuntimeConfig(_Strict):

@@ -123,18 +123,23 @@ def mask_loss(logits: torch.Tensor, mask: torch.Tensor, valid: torch.Tensor) -> 
 
 
 def detector_output_loss(
-    out, box_gt: torch.Tensor, mask: torch.Tensor | None = None, valid: torch.Tensor | None = None
+    out,
+    box_gt: torch.Tensor,
+    mask: torch.Tensor | None = None,
+    valid: torch.Tensor | None = None,
+    mask_weight: float = 1.0,
 ) -> torch.Tensor:
     """The detector's loss on its training-mode output: a box ``(B, 4)``
     (``box_detector``: :func:`detector_loss`) or edge logits ``(lx, ly)``
-    (``edge_detector``: :func:`edge_detector_loss`), plus :func:`mask_loss` of its
-    mask logits when it has a mask head (``(lx, ly, mask_logits)``) against ``mask``."""
+    (``edge_detector``: :func:`edge_detector_loss`), plus ``mask_weight`` x
+    :func:`mask_loss` of its mask logits when it has a mask head
+    (``(lx, ly, mask_logits)``) against ``mask``."""
     if isinstance(out, torch.Tensor):
         return detector_loss(out.float(), box_gt)
     loss = edge_detector_loss(out[0], out[1], box_gt)
     if len(out) > 2 and mask is not None:
         ok = valid if valid is not None else torch.ones(len(mask), device=mask.device)
-        loss = loss + mask_loss(out[2], mask, ok)
+        loss = loss + mask_weight * mask_loss(out[2], mask, ok)
     return loss
 
 
@@ -223,6 +228,10 @@ def joint_loss(
         l1, js = keypoint_loss(hm, target["kp"], target["kp_valid"], heatmap_stride, keypoint_sigma)
         lp = lp + cfg.keypoint_weight * (l1 / half + js)
     ld = detector_output_loss(
-        box_pred, target["det_box"], target.get("det_mask"), target.get("det_mask_valid")
+        box_pred,
+        target["det_box"],
+        target.get("det_mask"),
+        target.get("det_mask_valid"),
+        mask_weight=cfg.mask_weight,
     )
     return lp + cfg.detector_weight * ld, lp.detach(), ld.detach()

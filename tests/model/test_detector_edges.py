@@ -148,4 +148,9 @@ def test_the_mask_head_and_its_loss():
     assert float(mask_loss(half, mask, torch.tensor([False, False]))) == 0.0
     gt = torch.tensor([[0.1, 0.1, 0.5, 0.5]] * 2)
     with_mask = detector_output_loss((lx, ly, m), gt, mask, ok)
-    assert float(with_mask) > float(detector_output_loss((lx, ly), gt))
+    edges_only = detector_output_loss((lx, ly), gt)
+    assert float(with_mask) > float(edges_only)
+    # mask_weight scales the mask term alone
+    tripled = detector_output_loss((lx, ly, m), gt, mask, ok, mask_weight=3.0)
+    expected = float(edges_only) + 3.0 * (float(with_mask) - float(edges_only))
+    assert float(tripled) == pytest.approx(expected, rel=1e-5)

@@ -57,12 +57,16 @@ model:
     refine_scale: 1.6  # that window: 1.6 x the first box's larger side
     refine_train_fraction: 0.5  # half the detector's inputs are such windows
     refine_train_fill: [0.45, 0.8]  # the object's share of a training window's side
-    # flagged below: 97 % of images without a spacecraft, 15 % of test images (their
-    # mean IoU 0.30) after the 15 minutes (bench/bench_detector.py)
+    # flagged below: 92 % of images without a spacecraft, 9.5 % of test images after
+    # the 15 minutes (bench/bench_detector.py)
     min_confidence: 0.1
+loss:
+  mask_weight: 3.0  # the detector's mask head: 3x its loss learnt faster than 1x
 optim:
   lr: 1.0e-3
-  detector_lr: 2.0e-3  # the detector's own learning rate
+  # the detector's own learning rate; on the detector alone (8 minutes, one thread)
+  # 4e-3 reached mean IoU 0.74 where 2e-3 reached 0.70 (docs/model.md); 8e-3 as 4e-3
+  detector_lr: 4.0e-3
   weight_decay: 1.0e-4
   schedule: cosine
   warmup_fraction: 0.03
