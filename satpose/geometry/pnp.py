@@ -84,6 +84,7 @@ def solve_pnp(
     min_confidence: float = 0.0,
     ransac_px: float = 8.0,
     prior: tuple[np.ndarray, np.ndarray] | None = None,
+    min_inliers: int = MIN_POINTS,
 ) -> PnPResult:
     """Pose of a body whose ``points (K, 3)`` are seen at pixels ``uv (K, 2)``.
 
@@ -94,7 +95,9 @@ def solve_pnp(
     prior on every usable keypoint; the candidate with the lower truncated squared
     reprojection error over all usable keypoints wins. ``reproj_px`` is the RMS error
     over the winner's inliers (error below ``ransac_px``). A pose with the body behind
-    the camera, a non-finite one, or one with fewer than 4 inliers is a failure.
+    the camera, a non-finite one, or one with fewer than ``min_inliers`` (at least 4)
+    inliers is a failure: four or five points are fitted by almost any pose, so a
+    pipeline asks for more.
     """
     import cv2
 
@@ -104,8 +107,9 @@ def solve_pnp(
     use = np.all(np.isfinite(uv), axis=1)
     if confidence is not None:
         use &= np.asarray(confidence, dtype=np.float64) >= min_confidence
-    if use.sum() < MIN_POINTS:
-        return _failed(n, f"{int(use.sum())} usable keypoints, fewer than {MIN_POINTS}")
+    need = max(MIN_POINTS, int(min_inliers))
+    if use.sum() < need:
+        return _failed(n, f"{int(use.sum())} usable keypoints, fewer than {need}")
     obj, img = points[use], uv[use]
     dist = np.asarray(camera.dist)
     candidates: list[tuple[np.ndarray, np.ndarray]] = []  # (rvec, tvec)
@@ -120,7 +124,7 @@ def solve_pnp(
             iterationsCount=100,
             confidence=0.999,
         )
-        if ok and inl is not None and len(inl) >= MIN_POINTS:
+        if ok and inl is not None and len(inl) >= need:
             sel = np.zeros(len(obj), dtype=bool)
             sel[inl.ravel()] = True
             rvec, tvec = _refine(obj[sel], img[sel], camera, rvec, tvec)
@@ -147,7 +151,7 @@ def solve_pnp(
         # with a truncated squared error, so that one outlier cannot decide
         score = float(np.mean(np.minimum(e, ransac_px) ** 2))
         inl = e < ransac_px
-        if score < best_score and inl.sum() >= MIN_POINTS:
+        if score < best_score and inl.sum() >= need:
             full = np.zeros(n, dtype=bool)
             full[np.flatnonzero(use)[inl]] = True
             rms = float(np.sqrt(np.mean(e[inl] ** 2)))

@@ -7,7 +7,9 @@
   OpenCV's PnP on them (:func:`satpose.geometry.pnp.solve_pnp`, with the camera's
   distortion);
 - ``fused``: PnP also refined from the transformer's pose, the candidate with the
-  lower reprojection error kept, and the transformer's pose where PnP finds none.
+  lower reprojection error kept, and the transformer's pose where PnP finds none or
+  where PnP's position is implausible beside the transformer's (see
+  :class:`KeypointSettings`).
 
 Numpy and OpenCV only, the same code for the PyTorch and the ONNX Runtime backends.
 A network with both heads reports ``fused`` as its pose; every method's pose is kept
@@ -32,10 +34,17 @@ METHODS = ("transformer", "keypoints", "fused")
 class KeypointSettings:
     """PnP's use of the keypoint head: keypoints with a heatmap confidence below
     ``min_confidence`` are left out; ``ransac_px`` is the inlier threshold in
-    full-image pixels."""
+    full-image pixels; a PnP pose needs ``min_inliers`` inliers. The fused pose keeps
+    the transformer's where PnP's position lies farther than ``max_t_disagreement``
+    times the transformer's range from the transformer's position: the transformer's
+    position is learnt long before the keypoints are (a 15-minute run: 9 % median
+    error), while PnP on half-learnt keypoints fits a few of them with positions 5 to
+    40 times the range off."""
 
     min_confidence: float = 0.1
     ransac_px: float = 8.0
+    min_inliers: int = 6
+    max_t_disagreement: float = 0.5
 
 
 def decode_transformer(
@@ -71,6 +80,11 @@ def heatmap_keypoints(
     return uv, conf
 
 
+def _plausible(r_pnp: np.ndarray, r_prior: np.ndarray, max_rel: float) -> bool:
+    """PnP's position within ``max_rel`` times the prior's range of the prior's."""
+    return bool(np.linalg.norm(r_pnp - r_prior) <= max_rel * np.linalg.norm(r_prior))
+
+
 def decode_outputs(
     outputs: Mapping[str, np.ndarray],
     crops: Sequence[CropTransform],
@@ -102,7 +116,12 @@ def decode_outputs(
         reproj, ok_k = np.full(n, np.nan), np.zeros(n, dtype=bool)
         method = np.full(n, "keypoints" if prior is None else "fused", dtype=object)
         for i, cam in enumerate(cameras):
-            kw = dict(confidence=conf[i], min_confidence=ks.min_confidence, ransac_px=ks.ransac_px)
+            kw = dict(
+                confidence=conf[i],
+                min_confidence=ks.min_confidence,
+                ransac_px=ks.ransac_px,
+                min_inliers=ks.min_inliers,
+            )
             res = solve_pnp(uv[i], KEYPOINTS, cam, **kw)
             if res.ok:
                 q_k[i], r_k[i], ok_k[i], reproj[i] = res.q, res.r, True, res.reproj_px
@@ -110,7 +129,7 @@ def decode_outputs(
                 method[i] = "keypoints" if res.ok else "failed"
                 continue
             fused = solve_pnp(uv[i], KEYPOINTS, cam, prior=(prior[0][i], prior[1][i]), **kw)
-            if fused.ok:
+            if fused.ok and _plausible(fused.r, prior[1][i], ks.max_t_disagreement):
                 q_f[i], r_f[i], reproj[i] = fused.q, fused.r, fused.reproj_px
             else:  # no PnP pose is reported: no reprojection error either
                 q_f[i], r_f[i], method[i] = prior[0][i], prior[1][i], "transformer"

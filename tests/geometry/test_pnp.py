@@ -95,3 +95,19 @@ def test_degenerate_keypoints_fail_without_raising() -> None:
     uv = np.full((11, 2), 500.0)
     res = solve_pnp(uv, KEYPOINTS, cam)
     assert not res.ok and res.reason
+
+
+def test_min_inliers_refuses_poses_fitted_to_too_few_keypoints() -> None:
+    cam = Camera.speed()
+    q, r = _random_poses(1, np.random.default_rng(6), cam)
+    uv = project_points(KEYPOINTS, q[0], r[0], cam)
+    conf = np.zeros(11)
+    conf[:5] = 1.0  # five exact keypoints: a pose at the default minimum of 4 ...
+    assert solve_pnp(uv, KEYPOINTS, cam, confidence=conf, min_confidence=0.5).ok
+    # ... but not where six are asked for
+    res = solve_pnp(uv, KEYPOINTS, cam, confidence=conf, min_confidence=0.5, min_inliers=6)
+    assert not res.ok and "fewer than 6" in res.reason
+    # with six or more inliers among eleven, a gross outlier still leaves a pose
+    uv[0] += 80.0
+    res = solve_pnp(uv, KEYPOINTS, cam, min_inliers=6)
+    assert res.ok and res.inliers.sum() == 10 and not res.inliers[0]

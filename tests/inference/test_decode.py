@@ -73,3 +73,19 @@ def test_keypoint_only_network_reports_failures_as_such() -> None:
     flat = {"heatmaps": np.zeros((1, 11, S // STRIDE, S // STRIDE))}
     res = decode_outputs(flat, [crop], [CAM])
     assert res["method"][0] == "failed" and np.isnan(res["q"][0]).all()
+
+
+def test_fused_keeps_the_transformer_where_pnp_puts_the_body_far_off() -> None:
+    """Keypoints consistent with the right attitude at three times the range (what
+    PnP on half-learnt keypoints gives): the fused pose stays the transformer's, the
+    keypoints' own pose is still reported as theirs."""
+    q, r, crop = _case(3)
+    res = decode_outputs(_outputs(q, r, q, 3.0 * r, crop), [crop], [CAM])
+    assert res["pnp_ok"][0]
+    assert np.linalg.norm(res["poses"]["keypoints"][1][0] - 3.0 * r) < 0.05 * np.linalg.norm(r)
+    assert res["method"][0] == "transformer" and np.isnan(res["reproj_px"][0])
+    assert np.allclose(res["poses"]["fused"][1][0], r) and np.allclose(res["r"][0], r)
+    # within the allowed disagreement (10 % farther) the fused pose is PnP's
+    res = decode_outputs(_outputs(q, r, q, 1.1 * r, crop), [crop], [CAM])
+    assert res["method"][0] == "fused"
+    assert np.linalg.norm(res["r"][0] - 1.1 * r) < 0.01 * np.linalg.norm(r)
