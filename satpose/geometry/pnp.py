@@ -89,9 +89,9 @@ def solve_pnp(
     """Pose of a body whose ``points (K, 3)`` are seen at pixels ``uv (K, 2)``.
 
     Keypoints with a non-finite pixel or a ``confidence`` below ``min_confidence``
-    are left out; with fewer than 4 left the result is a failure. RANSAC (SQPnP on
-    minimal sets, inlier threshold ``ransac_px``) finds the inliers, Levenberg-
-    Marquardt refines on them. With a ``prior = (q, r)``, LM is also started from the
+    are left out; with fewer than ``min_inliers`` left the result is a failure.
+    RANSAC (SQPnP on minimal sets, inlier threshold ``ransac_px``) finds the inliers,
+    Levenberg-Marquardt refines on them. With a ``prior = (q, r)``, LM is also started from the
     prior on every usable keypoint; the candidate with the lower truncated squared
     reprojection error over all usable keypoints wins. ``reproj_px`` is the RMS error
     over the winner's inliers (error below ``ransac_px``). A pose with the body behind
