@@ -14,17 +14,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 minutes=${1:-5}
 out=${OUT:-gpu-check}
-if ls .gl/*.deb >/dev/null 2>&1; then
-  for f in .gl/*.deb; do dpkg -x "$f" /; done
-  ldconfig
-fi
-if ls .whl/*.whl >/dev/null 2>&1; then
-  python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade \
-    --target /tmp/satpose-site .whl/*.whl
-  export PYTHONPATH=/tmp/satpose-site
-fi
-export PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}" PYTHONUNBUFFERED=1
-py=python3
+source scripts/gpu_env.sh
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader || true
 $py -c "import torch; print('torch', torch.__version__, 'cuda', torch.cuda.is_available())"
 t0=$(date +%s)

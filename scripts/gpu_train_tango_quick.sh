@@ -12,17 +12,7 @@ cd "$(dirname "$0")/.."
 minutes=${1:-7}
 out=${OUT:-gpu-tango}
 work=${WORK:-/tmp/satpose-gpu}
-if ls .gl/*.deb >/dev/null 2>&1; then
-  for f in .gl/*.deb; do dpkg -x "$f" /; done
-  ldconfig
-fi
-if ls .whl/*.whl >/dev/null 2>&1; then
-  python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade \
-    --target /tmp/satpose-site .whl/*.whl
-  export PYTHONPATH=/tmp/satpose-site
-fi
-export PYTHONPATH="$PWD${PYTHONPATH:+:$PYTHONPATH}" PYTHONUNBUFFERED=1
-py=python3
+source scripts/gpu_env.sh
 t0=$(date +%s)
 $py -m satpose render "$work/tango20k" --train 20000 --test 0 --size 960x600 --seed 2001 \
   --workers 0 --no-progress
