@@ -38,8 +38,8 @@ class KeypointSettings:
     the transformer's where PnP's position lies farther than ``max_t_disagreement``
     times the transformer's range from the transformer's position: the transformer's
     position is learnt long before the keypoints are (a 15-minute run: 9 % median
-    error), while PnP on half-learnt keypoints fits a few of them with positions 5 to
-    40 times the range off."""
+    error), while PnP on half-learnt keypoints fits a few of them with positions off
+    by up to 38 times the range (median 14 on 24 images)."""
 
     min_confidence: float = 0.1
     ransac_px: float = 8.0
