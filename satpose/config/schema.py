@@ -71,7 +71,7 @@ class ModelConfig(_Strict):
 class OptimConfig(_Strict):
     """AdamW over both networks, linear warm-up then cosine (or constant) decay;
     ``detector_lr``: the detector's own learning rate (None: ``lr``), on the same
-    schedule."""
+    schedule; ``pose_every``: how often the pose network is trained."""
 
     lr: float = Field(1e-3, gt=0.0)
     detector_lr: float | None = Field(None, gt=0.0)
@@ -83,6 +83,10 @@ class OptimConfig(_Strict):
     epochs: int = Field(10, ge=1)
     grad_clip: float | None = Field(5.0, gt=0.0)
     max_nonfinite: int = Field(20, ge=0)  # more skipped non-finite batches end the run
+    # the pose network trains on every k-th step only (1: every step; 0: never, the
+    # detector alone): the detector gets the rest of a fixed time budget; the logged
+    # pose loss is the mean over all steps (0 on the steps without the pose network)
+    pose_every: int = Field(1, ge=0)
 
 
 class LossConfig(_Strict):

@@ -154,10 +154,16 @@ class Networks:
         sync_buffers(self.pose, info)
         sync_buffers(self.detector, info)
 
-    def _loss(self, batch: dict[str, torch.Tensor], cfg: TrainConfig, device: torch.device):
-        amp = self.amp_dtype
+    def _loss(
+        self, batch: dict[str, torch.Tensor], cfg: TrainConfig, device: torch.device, step: int
+    ):
+        amp, every = self.amp_dtype, cfg.optim.pose_every
         with torch.autocast(device.type, dtype=amp, enabled=amp is not None):
-            pred = self.pose_step(batch["crop_image"].to(device, non_blocking=True))
+            # on the steps without the pose network its loss is 0 and its weights
+            # get no gradient (AdamW leaves them as they are)
+            pred = {}
+            if every and step % every == 0:
+                pred = self.pose_step(batch["crop_image"].to(device, non_blocking=True))
             nbox = self.detector_step(batch["det_image"].to(device, non_blocking=True))
         keys = ("t", "q", "det_box", "kp", "kp_valid", "det_mask", "det_mask_valid")
         target = {k: batch[k].to(device) for k in keys if k in batch}
@@ -206,7 +212,7 @@ class Networks:
         buffers = [*self.pose.buffers(), *self.detector.buffers()]
         # the forward pass updates BatchNorm statistics; a skipped batch must not
         saved = [b.detach().clone() for b in buffers]
-        loss, lp, ld = self._loss(batch, cfg, device)
+        loss, lp, ld = self._loss(batch, cfg, device, step)
         if loss_hook is not None:
             loss = loss_hook(step, loss)
         ok = not _any_rank(not torch.isfinite(loss).item(), info)

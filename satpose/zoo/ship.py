@@ -1,10 +1,13 @@
 """Make a shipped model from a run folder (for the project's maintainers):
 
     python -m satpose.zoo.ship RUN NAME --data "..." --command "..." [--metrics M.json]
+        [--detector-from RUN2]
 
 copies the run's best networks and records into ``satpose/zoo/NAME/`` (or ``--dest``)
 and writes ``card.json``: how the model was made (data, command, steps, wall time) and
 the Table II numbers of ``--metrics`` (a ``metrics.json`` of ``satpose evaluate``).
+``--detector-from`` takes the detector from another run whose config builds the same
+detector (a run that trained the detector alone, ``optim.pose_every: 0``).
 """
 
 from __future__ import annotations
@@ -33,33 +36,67 @@ def _metric_lines(metrics: dict) -> dict[str, str]:
     return out
 
 
-def ship(run: Path, name: str, card: dict, *, dest: Path | None = None) -> Path:
-    """Copy ``run``'s networks and records to the shipped model ``name``; returns its
-    folder. ``card`` holds ``summary``, ``data``, ``command`` and optionally
-    ``metrics`` (a ``metrics.json`` dict, turned into readable lines)."""
-    run = Path(run)
-    folder = Path(dest) if dest is not None else ZOO_DIR / name
+def _check_run(run: Path) -> None:
     missing = [f for f in FILES[:3] if not (run / f).is_file()]
     if missing:
         raise SatposeError(f"{run}: not a finished run folder (missing {', '.join(missing)})")
+
+
+def _check_same_detector(run: Path, other: Path) -> None:
+    from satpose.config import load_config
+
+    a, b = (load_config(r / "config.yaml").model.detector for r in (run, other))
+    if a != b:
+        raise SatposeError(f"{other}: its detector is not the one {run}'s config builds")
+
+
+def ship(
+    run: Path,
+    name: str,
+    card: dict,
+    *,
+    dest: Path | None = None,
+    detector_from: Path | None = None,
+) -> Path:
+    """Copy ``run``'s networks and records to the shipped model ``name``; returns its
+    folder. ``card`` holds ``summary``, ``data``, ``command`` and optionally
+    ``metrics`` (a ``metrics.json`` dict, turned into readable lines).
+    ``detector_from``: a run whose detector (the same network) replaces ``run``'s."""
+    run = Path(run)
+    folder = Path(dest) if dest is not None else ZOO_DIR / name
+    _check_run(run)
+    if detector_from is not None:
+        _check_run(Path(detector_from))
+        _check_same_detector(run, Path(detector_from))
     folder.mkdir(parents=True, exist_ok=True)
     for f in FILES:
         if (run / f).is_file():
             shutil.copyfile(run / f, folder / f)
+    if detector_from is not None:
+        shutil.copyfile(Path(detector_from) / FILES[1], folder / FILES[1])
     record = read_json(run / "dataset.json")
     # the training data's own path is of the machine that trained: not shipped
     record["path"] = Path(str(record.get("path", ""))).name
     atomic_write_text(folder / "dataset.json", _json(record))
-    history = run / "history.csv"
-    rows = history.read_text().strip().splitlines()[1:] if history.is_file() else []
     full = dict(card)
-    if rows:
-        last = rows[-1].split(",")
-        full.setdefault("training", f"{len(rows)} validations, {last[1]} steps, {last[-1]} s")
+    for key, source in (("training", run), ("detector training", detector_from)):
+        line = _training_line(Path(source)) if source is not None else ""
+        if line:
+            full.setdefault(key, line)
     if "metrics" in full and isinstance(full["metrics"], dict) and "table2" in full["metrics"]:
         full["metrics"] = _metric_lines(full["metrics"])
     atomic_write_text(folder / CARD, _json(full))
     return folder
+
+
+def _training_line(run: Path) -> str:
+    """``"N validations, S steps, T s"`` from a run's ``history.csv`` ("" without one)."""
+    history = run / "history.csv"
+    rows = history.read_text().strip().splitlines()[1:] if history.is_file() else []
+    if not rows:
+        return ""
+    last = rows[-1].split(",")
+    return f"{len(rows)} validations, {last[1]} steps, {last[-1]} s"
 
 
 def _json(d: dict) -> str:
@@ -77,11 +114,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--command", default="", help="the command that trained it")
     ap.add_argument("--metrics", type=Path, help="metrics.json of `satpose evaluate`")
     ap.add_argument("--dest", type=Path, help="folder to write (default satpose/zoo/NAME)")
+    ap.add_argument("--detector-from", type=Path, help="a run whose detector to ship instead")
     a = ap.parse_args(argv)
     card = {"summary": a.summary, "data": a.data, "command": a.command}
     if a.metrics is not None:
         card["metrics"] = read_json(a.metrics)
-    print(ship(a.run, a.name, card, dest=a.dest))
+    print(ship(a.run, a.name, card, dest=a.dest, detector_from=a.detector_from))
     return 0
 
 

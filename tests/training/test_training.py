@@ -422,3 +422,38 @@ def test_paper_preset_runs_on_cpu(tiny_data, tmp_path, tiny_overrides):
         if torch.cuda.is_available():
             pytest.skip("has CUDA")
         train_run(tiny_data, tmp_path / "q", apply_overrides(cfg, {"runtime.device": "cuda"}))
+
+
+def test_pose_every_trains_the_pose_network_on_every_kth_step_only(
+    tiny_data, tmp_path, tiny_config
+):
+    from torch.utils.data import DataLoader
+
+    from satpose.training.trainer import Trainer
+
+    cfg = tiny_config(**{"optim.pose_every": 3})
+    tr = Trainer(tiny_data, tmp_path / "run", cfg, progress=False)
+    tr.setup()
+    batch = next(iter(DataLoader(tr.train_ds, batch_size=2)))
+    nets = tr.nets
+
+    def snapshot(module):
+        return [p.detach().clone() for p in module.parameters()]
+
+    def same(before, module):
+        return [torch.equal(a, b) for a, b in zip(before, module.parameters(), strict=True)]
+
+    for step in range(4):
+        pose0, det0 = snapshot(nets.pose), snapshot(nets.detector)
+        _, lp, ld = nets.train_step(batch, tr.cfg, tr.device, tr.info, step=step)
+        pose_moved, det_moved = not all(same(pose0, nets.pose)), not all(same(det0, nets.detector))
+        assert det_moved and ld > 0, step
+        assert pose_moved == (step % 3 == 0), step
+        assert (lp > 0) == (step % 3 == 0), step
+    # 0: the detector alone
+    cfg0 = tiny_config(**{"optim.pose_every": 0})
+    pose0 = snapshot(nets.pose)
+    for step in range(3):
+        _, lp, _ = nets.train_step(batch, cfg0, tr.device, tr.info, step=step)
+        assert lp == 0.0
+    assert all(same(pose0, nets.pose))

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import pytest
@@ -60,6 +61,19 @@ def test_shipped_model_predicts_lists_and_fine_tunes(
     assert json.loads((shipped / "dataset.json").read_text())["path"] == "ds"  # no machine path
     assert [m.name for m in zoo.shipped_models()] == ["tango-test"]
     assert zoo.resolve_run("tango-test") == shipped and zoo.is_shipped(shipped)
+
+    # the detector of a run that trained it alone, beside the first run's pose network
+    train(data, tmp_path / "det", apply_overrides(cfg, {"optim.pose_every": 0}), progress=False)
+    both = ship(tmp_path / "run", "tango-both", card, detector_from=tmp_path / "det")
+    for kind, source in (("pose", "run"), ("detector", "det")):
+        got = (both / f"{kind}.safetensors").read_bytes()
+        assert got == (tmp_path / source / f"{kind}.safetensors").read_bytes(), kind
+    assert "steps" in json.loads((both / zoo.CARD).read_text())["detector training"]
+    other = apply_overrides(cfg, {"model.detector.channels": 8})
+    train(data, tmp_path / "det8", other, progress=False)
+    with pytest.raises(SatposeError, match="not the one"):
+        ship(tmp_path / "run", "tango-no", card, detector_from=tmp_path / "det8")
+    shutil.rmtree(both)  # the listing below is of the first model alone
 
     monkeypatch.chdir(tmp_path)
     runner = CliRunner()
