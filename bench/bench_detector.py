@@ -12,6 +12,9 @@
    images with the spacecraft painted over by the background beside it): the share
    flagged, against the share of the test images flagged.
 
+``--model RUN_OR_NAME`` skips 1-2 and scores that run folder or shipped model (the
+issue's shipped-model column: ``--model tango-quick``).
+
 Prints the tables and writes OUT/bench.json; nothing is asserted.
 
     python bench/bench_detector.py --out /tmp/satpose-bench-detector
@@ -72,14 +75,14 @@ def _size(text: str) -> tuple[int, int]:
     return int(w), int(h)
 
 
-def render_sets(args) -> tuple[Path, Path]:
-    """The training and test sets (rendered unless given)."""
+def render_sets(args, *, train: bool = True) -> tuple[Path | None, Path]:
+    """The training (None when not ``train``) and test sets (rendered unless given)."""
     from satpose.render import render_dataset
 
     kw = {"size": _size(args.size), "workers": args.workers, "layout": "speed", "progress": False}
     train_root, test_root = args.train_data, args.test_data
     t0 = time.monotonic()
-    if train_root is None:
+    if train_root is None and train:
         train_root = render_dataset(
             args.out / "train_set", n_train=args.n_train, n_test=1, seed=args.train_seed, **kw
         )
@@ -88,7 +91,7 @@ def render_sets(args) -> tuple[Path, Path]:
             args.out / "test_set", n_train=1, n_test=args.n_test, seed=args.test_seed, **kw
         )
     print(f"data: train {train_root}, test {test_root} ({time.monotonic() - t0:.0f} s)")
-    return Path(train_root), Path(test_root)
+    return (Path(train_root) if train_root else None), Path(test_root)
 
 
 def without_spacecraft(test_root: Path, n: int, seed: int = 0) -> list[np.ndarray]:
@@ -168,33 +171,11 @@ def flag_rates(run: Path, test_root: Path, blanks: list[np.ndarray]) -> dict:
     }
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, default=Path("bench-detector"))
-    ap.add_argument("--train-data", type=Path, default=None, help="an existing training set")
-    ap.add_argument("--test-data", type=Path, default=None, help="an existing test set")
-    ap.add_argument("--n-train", type=int, default=2000)
-    ap.add_argument("--n-test", type=int, default=200)
-    ap.add_argument("--train-seed", type=int, default=1201)
-    ap.add_argument("--test-seed", type=int, default=1301)
-    ap.add_argument("--size", default="960x600", help="WIDTHxHEIGHT")
-    ap.add_argument("--workers", type=int, default=2, help="render workers")
-    ap.add_argument("--preset", default="quick")
-    ap.add_argument("--minutes", type=float, default=None, help="default: the preset's")
-    ap.add_argument("--set", nargs="*", default=[], help="config overrides KEY=VALUE")
-    ap.add_argument("--blank", type=int, default=20, help="images without a spacecraft, per kind")
-    args = ap.parse_args(argv)
-
+def train_preset(args, train_root: Path, report: dict) -> Path:
+    """Train the preset (with ``--set``) for ``--minutes``; returns the run folder."""
     from satpose.config import apply_overrides, load_preset, parse_set
-    from satpose.evaluation.evaluate import evaluate_run
-    from satpose.metrics import format_groups
     from satpose.training.api import train
     from satpose.training.runtime import configure_process
-
-    args.out.mkdir(parents=True, exist_ok=True)
-    report: dict = {"load_before": loadavg(), "cpu_count": os.cpu_count(), "args": vars(args)}
-    print("load average before (1, 5, 15 min): {:.2f} {:.2f} {:.2f}".format(*loadavg()))
-    train_root, test_root = render_sets(args)
 
     cfg = load_preset(args.preset)
     if args.set:
@@ -222,7 +203,43 @@ def main(argv: list[str] | None = None) -> int:
         f"({tr['stopped_by']}); 1-min load average during training: mean "
         f"{tr['load_mean']:.2f}, max {tr['load_max']:.2f} on {os.cpu_count()} CPUs"
     )
+    return run
 
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=Path("bench-detector"))
+    ap.add_argument("--train-data", type=Path, default=None, help="an existing training set")
+    ap.add_argument("--test-data", type=Path, default=None, help="an existing test set")
+    ap.add_argument("--n-train", type=int, default=2000)
+    ap.add_argument("--n-test", type=int, default=200)
+    ap.add_argument("--train-seed", type=int, default=1201)
+    ap.add_argument("--test-seed", type=int, default=1301)
+    ap.add_argument("--size", default="960x600", help="WIDTHxHEIGHT")
+    ap.add_argument("--workers", type=int, default=2, help="render workers")
+    ap.add_argument("--preset", default="quick")
+    ap.add_argument("--minutes", type=float, default=None, help="default: the preset's")
+    ap.add_argument("--set", nargs="*", default=[], help="config overrides KEY=VALUE")
+    ap.add_argument("--model", default=None, help="score this run or shipped model, no training")
+    ap.add_argument("--blank", type=int, default=20, help="images without a spacecraft, per kind")
+    args = ap.parse_args(argv)
+
+    from satpose.evaluation.evaluate import evaluate_run
+    from satpose.metrics import format_groups
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    report: dict = {"load_before": loadavg(), "cpu_count": os.cpu_count(), "args": vars(args)}
+    print("load average before (1, 5, 15 min): {:.2f} {:.2f} {:.2f}".format(*loadavg()))
+    if args.model is not None:
+        from satpose.zoo import resolve_run
+
+        _, test_root = render_sets(args, train=False)
+        run = resolve_run(args.model)
+        report["model"] = str(args.model)
+        print(f"scoring {args.model} (no training)")
+    else:
+        train_root, test_root = render_sets(args)
+        run = train_preset(args, train_root, report)
     ev = evaluate_run(run, test_root, split="test", progress=False)
     s = ev.summary
     report["summary"] = s
