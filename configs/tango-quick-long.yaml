@@ -11,6 +11,7 @@ data:
     rotate_p: 0.5
     photometric_p: 0.3
 optim:
+  pose_every: 1  # both networks on every step
   epochs: 60
   warmup_fraction: 0.005
 runtime:

@@ -173,7 +173,9 @@ def _train(
     if _run_finished(run):
         echo(f"[2/4] training already finished in {run}")
         return
-    cfg = apply_overrides(load_preset("quick"), {**size.overrides, "weights": weights})
+    # a fine-tune starts with a trained detector: the pose network trains on every step
+    tune = {"optim.pose_every": 1} if weights else {}
+    cfg = apply_overrides(load_preset("quick"), {**size.overrides, **tune, "weights": weights})
     start = f"fine-tuning {weights}" if weights else "training from random weights"
     echo(f"[2/4] {start}: the quick preset for at most {minutes:.1f} min into {run}")
     configure_process(cfg)

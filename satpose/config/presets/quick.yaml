@@ -53,7 +53,9 @@ model:
     channels: 48
     input_gamma: 0.5  # the square root of the image: shadowed faces off black sky
     mask_head: true  # also learns the mask (rendered data has one): learns faster
-    refine_passes: 1  # a second pass on a full-resolution window about the first box
+    # two more passes, each on a full-resolution window about the box before it: on one
+    # trained detector the second added 0.011 median IoU (bench/bench_detector.py)
+    refine_passes: 2
     refine_scale: 1.6  # that window: 1.6 x the first box's larger side
     refine_train_fraction: 0.5  # half the detector's inputs are such windows
     refine_train_fill: [0.45, 0.8]  # the object's share of a training window's side
@@ -68,6 +70,10 @@ optim:
   # 4e-3 reached mean IoU 0.74 where 2e-3 reached 0.70 (docs/model.md); 8e-3 as 4e-3
   detector_lr: 4.0e-3
   weight_decay: 1.0e-4
+  # the pose network on every 4th step: from random weights 15 minutes leave its
+  # attitude at chance anyway, and the detector gets 1.6x the steps (a fine-tune from a
+  # shipped model, as in the demo, trains it on every step: --set optim.pose_every=1)
+  pose_every: 4
   schedule: cosine
   warmup_fraction: 0.03
   epochs: 40  # an upper bound: the schedule is fitted to the 15 minutes (8 epochs ended in ~8 min on an idle 2-core machine)
