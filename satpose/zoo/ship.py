@@ -6,8 +6,8 @@
 copies the run's best networks and records into ``satpose/zoo/NAME/`` (or ``--dest``)
 and writes ``card.json``: how the model was made (data, command, steps, wall time) and
 the Table II numbers of ``--metrics`` (a ``metrics.json`` of ``satpose evaluate``).
-``--detector-from`` takes the detector from another run whose config builds the same
-detector (a run that trained the detector alone, ``optim.pose_every: 0``).
+``--detector-from`` takes the detector, with its config section, from another run (one
+that trained the detector alone, ``optim.pose_every: 0``).
 """
 
 from __future__ import annotations
@@ -42,12 +42,14 @@ def _check_run(run: Path) -> None:
         raise SatposeError(f"{run}: not a finished run folder (missing {', '.join(missing)})")
 
 
-def _check_same_detector(run: Path, other: Path) -> None:
+def _with_detector_of(run: Path, other: Path) -> str:
+    """``run``'s config with the detector section (network and inference settings) of
+    ``other``'s, as YAML."""
     from satpose.config import load_config
 
-    a, b = (load_config(r / "config.yaml").model.detector for r in (run, other))
-    if a != b:
-        raise SatposeError(f"{other}: its detector is not the one {run}'s config builds")
+    cfg, det = (load_config(r / "config.yaml") for r in (run, other))
+    model = cfg.model.model_copy(update={"detector": det.model.detector})
+    return cfg.model_copy(update={"model": model}).to_yaml()
 
 
 def ship(
@@ -61,19 +63,20 @@ def ship(
     """Copy ``run``'s networks and records to the shipped model ``name``; returns its
     folder. ``card`` holds ``summary``, ``data``, ``command`` and optionally
     ``metrics`` (a ``metrics.json`` dict, turned into readable lines).
-    ``detector_from``: a run whose detector (the same network) replaces ``run``'s."""
+    ``detector_from``: a run whose detector, with its section of the config, replaces
+    ``run``'s."""
     run = Path(run)
     folder = Path(dest) if dest is not None else ZOO_DIR / name
     _check_run(run)
     if detector_from is not None:
         _check_run(Path(detector_from))
-        _check_same_detector(run, Path(detector_from))
     folder.mkdir(parents=True, exist_ok=True)
     for f in FILES:
         if (run / f).is_file():
             shutil.copyfile(run / f, folder / f)
     if detector_from is not None:
         shutil.copyfile(Path(detector_from) / FILES[1], folder / FILES[1])
+        atomic_write_text(folder / FILES[0], _with_detector_of(run, Path(detector_from)))
     record = read_json(run / "dataset.json")
     # the training data's own path is of the machine that trained: not shipped
     record["path"] = Path(str(record.get("path", ""))).name

@@ -62,17 +62,24 @@ def test_shipped_model_predicts_lists_and_fine_tunes(
     assert [m.name for m in zoo.shipped_models()] == ["tango-test"]
     assert zoo.resolve_run("tango-test") == shipped and zoo.is_shipped(shipped)
 
-    # the detector of a run that trained it alone, beside the first run's pose network
-    train(data, tmp_path / "det", apply_overrides(cfg, {"optim.pose_every": 0}), progress=False)
+    # the detector of a run that trained it alone (another network), beside the first
+    # run's pose network: its weights and its config section go together
+    from satpose.config import load_config
+
+    det_cfg = apply_overrides(cfg, {"optim.pose_every": 0, "model.detector.channels": 8})
+    train(data, tmp_path / "det", det_cfg, progress=False)
     both = ship(tmp_path / "run", "tango-both", card, detector_from=tmp_path / "det")
     for kind, source in (("pose", "run"), ("detector", "det")):
         got = (both / f"{kind}.safetensors").read_bytes()
         assert got == (tmp_path / source / f"{kind}.safetensors").read_bytes(), kind
+    shipped_cfg = load_config(both / "config.yaml")
+    assert shipped_cfg.model.detector == det_cfg.model.detector
+    assert shipped_cfg.model.pose == cfg.model.pose and shipped_cfg.optim == cfg.optim
     assert "steps" in json.loads((both / zoo.CARD).read_text())["detector training"]
-    other = apply_overrides(cfg, {"model.detector.channels": 8})
-    train(data, tmp_path / "det8", other, progress=False)
-    with pytest.raises(SatposeError, match="not the one"):
-        ship(tmp_path / "run", "tango-no", card, detector_from=tmp_path / "det8")
+    res = CliRunner().invoke(
+        app, ["predict", str(both), str(data / "images" / "test"), "--out", str(tmp_path / "b")]
+    )
+    assert res.exit_code == 0, res.output
     shutil.rmtree(both)  # the listing below is of the first model alone
 
     monkeypatch.chdir(tmp_path)
