@@ -179,6 +179,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from satpose.config import load_preset
     from satpose.evaluation.evaluate import evaluate_run
+    from satpose.workflows.demo import FINE_TUNE
     from satpose.zoo import shipped_models
 
     args.out.mkdir(parents=True, exist_ok=True)
@@ -192,7 +193,8 @@ def main(argv: list[str] | None = None) -> int:
         report["shipped"] = {"summary": ev.summary}
         print_table(f"shipped model {args.shipped}, no training", method_rows(ev.summary))
         if args.minutes > 0:
-            r = train_and_score(args, data, "finetune", {"weights": args.shipped}, args.minutes)
+            tune = {**FINE_TUNE, "weights": args.shipped}  # as the demo fine-tunes
+            r = train_and_score(args, data, "finetune", tune, args.minutes)
             report["finetune"] = r
             title = f"fine-tuned from {args.shipped} for {args.minutes:g} min ({r['steps']} steps)"
             print_table(title, method_rows(r["summary"]))

@@ -36,6 +36,10 @@ class DemoSize:
     overrides: dict = field(default_factory=dict)
 
 
+#: Overrides of ``quick`` for a fine-tune from a shipped model: it starts with a trained
+#: detector, so the pose network trains on every step.
+FINE_TUNE = {"optim.pose_every": 1}
+
 FULL = DemoSize("full", n_train=2000, n_test=100, size=(640, 400), max_train_minutes=15.0)
 #: Seconds, for the tests: tiny networks, a few steps.
 TINY = DemoSize(
@@ -173,8 +177,7 @@ def _train(
     if _run_finished(run):
         echo(f"[2/4] training already finished in {run}")
         return
-    # a fine-tune starts with a trained detector: the pose network trains on every step
-    tune = {"optim.pose_every": 1} if weights else {}
+    tune = FINE_TUNE if weights else {}
     cfg = apply_overrides(load_preset("quick"), {**size.overrides, **tune, "weights": weights})
     start = f"fine-tuning {weights}" if weights else "training from random weights"
     echo(f"[2/4] {start}: the quick preset for at most {minutes:.1f} min into {run}")
