@@ -24,8 +24,9 @@ def _describe(m) -> list[str]:
         lines.append(f"  trained on: {card['data']}")
     if card.get("command"):
         lines.append(f"  made with: {card['command']}")
-    if card.get("training"):
-        lines.append(f"  training: {card['training']}")
+    for key in ("training", "detector training"):
+        if card.get(key):
+            lines.append(f"  {key}: {card[key]}")
     for name, value in card.get("metrics", {}).items():
         lines.append(f"  {name}: {value}")
     return lines
