@@ -43,6 +43,7 @@ class Progress:
     # the current epoch's LossMeter, so that a resumed epoch's mean losses are the same
     loss_sums: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     loss_n: int = 0
+    seconds: float = 0.0  # of the run's invocations up to this checkpoint (history's time_s)
 
     def state(self) -> dict[str, Any]:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}

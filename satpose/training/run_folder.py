@@ -51,7 +51,7 @@ HISTORY_COLUMNS = (
     "val_share_rot_over_90",
     "val_median_rot_deg_transformer",  # each pose method alone (a network with both
     "val_median_rot_deg_keypoints",  # heads reports the fused pose above)
-    "time_s",
+    "time_s",  # seconds since the run began, earlier (resumed) invocations included
 )
 
 #: What a run writes (and ``--overwrite`` removes); nothing else in the folder is touched.

@@ -90,6 +90,7 @@ class Trainer:
             self.ds, select_splits(self.ds, cfg), skip_bad=skip_bad_images
         )
         self.prog = Progress()
+        self.seconds_before = 0.0  # training seconds of earlier invocations (resumed runs)
         self.writer: Any = None  # TensorBoard SummaryWriter, rank 0 only
         self.fitter: BudgetFitter | None = None
         self.stopped_by = ""
@@ -156,6 +157,7 @@ class Trainer:
         except (KeyError, RuntimeError, ValueError) as e:
             raise SatposeError(f"{path}: does not fit this config ({e})") from None
         self.prog = Progress.from_state(state)
+        self.seconds_before = self.prog.seconds
         ckpt.set_rng_state(state["rng"])
         if state.get("world_size", 1) != self.info.world_size:
             raise SatposeError(
@@ -361,7 +363,7 @@ class Trainer:
             kinds.append("detector")
         if kinds and self.info.is_main:
             nets.save_weights(self.out, cfg, tuple(kinds))
-        elapsed = round(time.monotonic() - self.t_start, 1)
+        elapsed = round(self._seconds(), 1)
         row = history_row(epoch, p.step, nets.lr, meter.means(), p.nonfinite_skipped, summ, elapsed)
         p.history.append(row)
         self.last_row = row
@@ -374,6 +376,7 @@ class Trainer:
     def save(self, finished: bool = False) -> None:
         """``last.ckpt``: networks, optimiser, progress, RNG states (every rank checks
         the weights are finite; rank 0 writes)."""
+        self.prog.seconds = self._seconds()
         state = {
             **self.nets.state(self.out),
             **self.prog.state(),
@@ -383,6 +386,10 @@ class Trainer:
         }
         if self.info.is_main:
             ckpt.save_state(self.out / CKPT_NAME, state)
+
+    def _seconds(self) -> float:
+        """Seconds of this run so far, earlier invocations included."""
+        return self.seconds_before + time.monotonic() - self.t_start
 
     def _result(self) -> TrainResult:
         p = self.prog

@@ -31,7 +31,17 @@ def test_history_of_a_resumed_epoch_is_the_uninterrupted_one(tmp_path, tiny_conf
     train_run(data, tmp_path / "a", cfg, progress=False)
     part = apply_overrides(cfg, {"runtime.max_steps": 2})
     assert train_run(data, tmp_path / "b", part, progress=False).stopped_by == "max_steps"
+    from satpose.training import checkpoint as ckpt
+
+    last = tmp_path / "b" / "checkpoints" / "last.ckpt"
+    state = ckpt.load_state(last)
+    assert state["seconds"] > 0
+    state["seconds"] = 1000.0  # as if the first invocation had trained that long
+    ckpt.save_state(last, state)
     train_run(data, tmp_path / "b", cfg, progress=False)
     a, b = _rows(tmp_path / "a"), _rows(tmp_path / "b")
     assert len(a) == 1 and float(a[0]["loss"]) > 0
     assert a == b
+    # time_s counts the earlier invocation's seconds too
+    rows = list(csv.DictReader((tmp_path / "b" / "history.csv").open()))
+    assert 1000.0 < float(rows[-1]["time_s"]) < 1000.0 + 600.0
