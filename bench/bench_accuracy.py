@@ -41,6 +41,10 @@ def loadavg() -> str:
 
 
 def render_sets(args) -> Path:
+    # torch (through triton) imported after an OpenGL context in one process crashes
+    # Mesa's llvmpipe; imported first it does not
+    import torch._dynamo  # noqa: F401
+
     from satpose.render import render_dataset
 
     root = args.data
