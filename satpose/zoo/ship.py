@@ -67,23 +67,24 @@ def ship(
     ``run``'s."""
     run = Path(run)
     folder = Path(dest) if dest is not None else ZOO_DIR / name
-    _check_run(run)
-    if detector_from is not None:
-        _check_run(Path(detector_from))
+    det_run = run if detector_from is None else Path(detector_from)
+    for r in {run, det_run}:
+        _check_run(r)
     folder.mkdir(parents=True, exist_ok=True)
     for f in FILES:
-        if (run / f).is_file():
-            shutil.copyfile(run / f, folder / f)
-    if detector_from is not None:
-        shutil.copyfile(Path(detector_from) / FILES[1], folder / FILES[1])
-        atomic_write_text(folder / FILES[0], _with_detector_of(run, Path(detector_from)))
+        source = det_run if f == "detector.safetensors" else run
+        if (source / f).is_file():
+            shutil.copyfile(source / f, folder / f)
+    if det_run != run:
+        atomic_write_text(folder / "config.yaml", _with_detector_of(run, det_run))
     record = read_json(run / "dataset.json")
     # the training data's own path is of the machine that trained: not shipped
     record["path"] = Path(str(record.get("path", ""))).name
     atomic_write_text(folder / "dataset.json", _json(record))
     full = dict(card)
-    for key, source in (("training", run), ("detector training", detector_from)):
-        line = _training_line(Path(source)) if source is not None else ""
+    sources = {"training": run} | ({"detector training": det_run} if det_run != run else {})
+    for key, source in sources.items():
+        line = _training_line(source)
         if line:
             full.setdefault(key, line)
     if "metrics" in full and isinstance(full["metrics"], dict) and "table2" in full["metrics"]:

@@ -53,8 +53,8 @@ model:
     channels: 48
     input_gamma: 0.5  # the square root of the image: shadowed faces off black sky
     mask_head: true  # also learns the mask (rendered data has one): learns faster
-    # two more passes, each on a full-resolution window about the box before it: on one
-    # trained detector the second added 0.011 median IoU (bench/bench_detector.py)
+    # two refinement passes, each on a full-resolution window about the box before it:
+    # on one trained detector the second added 0.011 median IoU (bench/bench_detector.py)
     refine_passes: 2
     refine_scale: 1.6  # that window: 1.6 x the first box's larger side
     refine_train_fraction: 0.5  # half the detector's inputs are such windows
