@@ -7,6 +7,9 @@ backward + AdamW step) and forward latency at batch 1.
 
     python bench/bench_model.py --segmentation 40   # classical mask vs rendered truth
 
+    python bench/bench_model.py --preset quick --threads 1   # a preset's two networks,
+                                                  # NCHW against channels-last (NHWC)
+
 Prints one line per measurement; median of ``--repeat`` timed runs after warm-up.
 On a shared CPU, ``--threads 1`` is often faster than 2 (threads wait on each other
 when another process holds a core).
@@ -70,6 +73,61 @@ def bench_segmentation(n: int) -> None:
     renderer.release()
 
 
+def bench_preset(a) -> None:
+    """A preset's detector and pose network as configured (their training loss on
+    random inputs and targets), in NCHW and in channels-last memory order."""
+    import torch
+
+    from satpose.config import load_preset
+    from satpose.model import create_detector, create_pose_net
+    from satpose.training.losses import joint_loss
+
+    cfg = load_preset(a.preset)
+    torch.set_num_threads(a.threads)
+    dev, b = torch.device(a.device), a.batch
+    sync = torch.cuda.synchronize if dev.type == "cuda" else (lambda: None)
+    (dh, dw), (ph, pw) = cfg.model.detector.input_size, cfg.model.pose.input_size
+    xd, xp = torch.rand(b, 1, dh, dw, device=dev), torch.rand(b, 1, ph, pw, device=dev)
+    g = torch.Generator(device="cpu").manual_seed(0)
+    target = {
+        "t": torch.randn(b, 3, generator=g),
+        "q": torch.nn.functional.normalize(torch.randn(b, 4, generator=g), dim=1),
+        "det_box": torch.tensor([[0.3, 0.3, 0.6, 0.6]]).expand(b, 4),
+        "kp": torch.rand(b, 11, 2, generator=g) * pw,
+        "kp_valid": torch.ones(b, 11, dtype=torch.bool),
+        "det_mask": (torch.rand(b, 1, dh, dw, generator=g) > 0.9).float(),
+        "det_mask_valid": torch.ones(b),
+    }
+    target = {k: v.to(dev) for k, v in target.items()}
+    print(f"preset {a.preset}: device {a.device}, threads {a.threads}, batch {b}")
+    for fmt, name in ((torch.contiguous_format, "NCHW"), (torch.channels_last, "channels-last")):
+        torch.manual_seed(0)
+        det = create_detector(cfg.model.detector).to(dev, memory_format=fmt)
+        pose = create_pose_net(cfg.model.pose).to(dev, memory_format=fmt)
+        opt = torch.optim.AdamW([*det.parameters(), *pose.parameters()], lr=1e-4)
+
+        def step(with_pose: bool, det=det, pose=pose, opt=opt) -> None:
+            pred = pose(xp) if with_pose else {}
+            loss = joint_loss(pred, det(xd), target, cfg.loss)[0]
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+
+        det.train()
+        pose.train()
+        t_d = _timed(lambda: step(False), a.warmup, a.repeat, sync)
+        t_j = _timed(lambda: step(True), a.warmup, a.repeat, sync)
+        det.eval()
+        pose.eval()
+        with torch.no_grad():
+            l_d = _timed(lambda det=det: det(xd[:1]), a.warmup, a.repeat * 4, sync)
+            l_p = _timed(lambda pose=pose: pose(xp[:1]), a.warmup, a.repeat * 4, sync)
+        print(
+            f"{name:14s} training step: detector {t_d:.3f} s, detector + pose {t_j:.3f} s; "
+            f"latency at batch 1: detector {1e3 * l_d:.1f} ms, pose {1e3 * l_p:.1f} ms"
+        )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--backbone", default="efficientnet_b0")
@@ -93,7 +151,11 @@ def main() -> None:
         metavar="N",
         help="only measure segment_spacecraft on N rendered images per background",
     )
+    ap.add_argument("--preset", default=None, help="time this preset's networks (both layouts)")
     a = ap.parse_args()
+    if a.preset:
+        bench_preset(a)
+        return
     if a.segmentation:
         bench_segmentation(a.segmentation)
         return

@@ -50,12 +50,15 @@ def run_camera(run: Path) -> Camera:
         raise SatposeError(f"{path}: not a satpose dataset record ({e!r})") from None
 
 
-def load_networks(run: Path, cfg, device):
-    """The best detector and pose network of a run, in eval mode on ``device``."""
+def load_networks(run: Path, cfg, device, *, channels_last: bool | None = None):
+    """The best detector and pose network of a run, in eval mode on ``device``, in the
+    memory order of ``channels_last`` (default: the config's ``runtime.channels_last``)."""
+    from satpose.model.backbone import memory_format
     from satpose.model.registry import create_detector, create_pose_net
     from satpose.model.weights import load_state_dict_checked, load_weights
 
     run = Path(run)
+    fmt = memory_format(cfg.runtime.channels_last if channels_last is None else channels_last)
     nets = []
     for kind, make, mcfg in (
         ("detector", create_detector, cfg.model.detector),
@@ -65,7 +68,7 @@ def load_networks(run: Path, cfg, device):
         state, _ = load_weights(path, kind=kind)
         net = make(mcfg)
         load_state_dict_checked(net, state, path)
-        nets.append(net.to(device).eval())
+        nets.append(net.to(device, memory_format=fmt).eval())
     return nets[0], nets[1]
 
 

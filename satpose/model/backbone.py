@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import torch
 from torch import nn
 
 
@@ -23,3 +24,11 @@ def feature_backbone(
         out_indices=tuple(levels),
         drop_path_rate=drop_path_rate,
     )
+
+
+def memory_format(channels_last: bool) -> torch.memory_format:
+    """The memory order to put a network in (``module.to(memory_format=...)``):
+    channels-last (NHWC) makes these depthwise-heavy networks markedly faster on a
+    CPU (``bench/bench_model.py --preset quick``) and is what AMP on a GPU wants; the
+    outputs are the same up to float rounding."""
+    return torch.channels_last if channels_last else torch.preserve_format

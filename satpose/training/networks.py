@@ -18,6 +18,7 @@ import torch
 from satpose.config import TrainConfig
 from satpose.errors import SatposeError
 from satpose.model import create_detector, create_pose_net, weights
+from satpose.model.backbone import memory_format
 from satpose.training.distributed import (
     DistInfo,
     all_reduce_sum,
@@ -61,8 +62,9 @@ class Networks:
     @classmethod
     def build(cls, cfg: TrainConfig, device: torch.device, total_steps: int) -> Networks:
         """Fresh networks (initialised from torch's global generator, detector first)."""
-        detector = create_detector(cfg.model.detector).to(device)
-        pose = create_pose_net(cfg.model.pose).to(device)
+        fmt = memory_format(cfg.runtime.channels_last)
+        detector = create_detector(cfg.model.detector).to(device, memory_format=fmt)
+        pose = create_pose_net(cfg.model.pose).to(device, memory_format=fmt)
         det_lr = cfg.optim.detector_lr
         if det_lr is None:  # one pair of groups, as before the detector had its own lr
             optimizer = make_optimizer([*pose.parameters(), *detector.parameters()], cfg)

@@ -457,3 +457,37 @@ def test_pose_every_trains_the_pose_network_on_every_kth_step_only(
         _, lp, _ = nets.train_step(batch, cfg0, tr.device, tr.info, step=step)
         assert lp == 0.0
     assert all(same(pose0, nets.pose))
+
+
+@pytest.mark.parametrize("channels_last", [True, False])
+def test_channels_last_layout_gives_the_same_networks(tmp_path, tiny_config, channels_last):
+    from satpose.training.networks import Networks
+
+    torch.manual_seed(0)
+    nets = Networks.build(tiny_config(**{"runtime.channels_last": True}), torch.device("cpu"), 10)
+    torch.manual_seed(0)
+    ref = Networks.build(tiny_config(**{"runtime.channels_last": False}), torch.device("cpu"), 10)
+    convs = [p for p in nets.detector.parameters() if p.dim() == 4 and p.shape[1] > 1]
+    assert convs and all(p.is_contiguous(memory_format=torch.channels_last) for p in convs)
+    assert not any(p.is_contiguous() for p in convs if p.shape[-1] > 1)
+    assert all(p.is_contiguous() for p in ref.detector.parameters())
+    for a, b in ((nets.detector, ref.detector), (nets.pose, ref.pose)):
+        a.eval()
+        b.eval()
+        size = a.cfg.input_size if hasattr(a, "cfg") else (64, 64)
+        x = torch.rand(2, 1, *size, generator=torch.Generator().manual_seed(1))
+        with torch.no_grad():
+            ya, yb = a(x), b(x)
+        for u, v in zip(
+            ya.values() if isinstance(ya, dict) else [ya],
+            yb.values() if isinstance(yb, dict) else [yb],
+            strict=True,
+        ):
+            torch.testing.assert_close(u, v, rtol=1e-4, atol=1e-5)
+    # what is saved does not depend on the layout: plain contiguous tensors, equal values
+    cfg = tiny_config(**{"runtime.channels_last": channels_last})
+    chosen = nets if channels_last else ref
+    chosen.save_weights(tmp_path, cfg)
+    state, _ = W.load_weights(tmp_path / "detector.safetensors", kind="detector")
+    for k, v in ref.detector.state_dict().items():
+        assert state[k].is_contiguous() and torch.equal(state[k], v), k
