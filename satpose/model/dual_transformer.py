@@ -107,6 +107,10 @@ class DualChannelPoseNet(nn.Module):
     :func:`satpose.model.heatmaps.decode_heatmaps`.
     """
 
+    #: the submodules of each head (``cfg.heads``): a fine-tune may start from weights
+    #: with other heads (:func:`satpose.model.weights.load_state_dict_checked`)
+    HEAD_MODULES = {"transformer": ("translation", "orientation"), "keypoints": ("keypoint_head",)}
+
     def __init__(self, cfg: PoseNetConfig) -> None:
         super().__init__()
         self.cfg = cfg

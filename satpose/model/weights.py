@@ -53,8 +53,31 @@ def load_weights(path: Path, *, kind: str) -> tuple[dict[str, torch.Tensor], dic
     return state, config
 
 
-def load_state_dict_checked(module: torch.nn.Module, state: dict, path: Path) -> None:
-    """``module.load_state_dict(state)`` with a one-line SatposeError on a mismatch."""
+def load_state_dict_checked(
+    module: torch.nn.Module, state: dict, path: Path, *, optional: tuple[str, ...] = ()
+) -> list[str]:
+    """``module.load_state_dict(state)`` with a one-line SatposeError on a mismatch.
+
+    ``optional``: names of submodules (heads) that may be missing from either side:
+    such a head of ``module`` not in ``state`` keeps its initial weights, and one in
+    ``state`` that ``module`` lacks is dropped. Returns those names, sorted."""
+
+    def head(key: str) -> str | None:
+        return next((h for h in optional if key.startswith(h + ".")), None)
+
+    own = module.state_dict()
+    missing = {head(k) for k in own.keys() - state.keys()}  # the module's, not in state
+    extra = {head(k) for k in state.keys() - own.keys()}  # in state, not the module's
+    skipped: set = set()
+    # a head is skipped only when it is wholly absent from the other side; anything
+    # else that differs is left to the strict load below to report
+    if None not in missing | extra:
+        whole_missing = {h for h in missing if all(head(k) != h for k in state)}
+        whole_extra = {h for h in extra if all(head(k) != h for k in own)}
+        if whole_missing == missing and whole_extra == extra:
+            state = {k: v for k, v in state.items() if head(k) not in extra}
+            state.update({k: v for k, v in own.items() if head(k) in missing})
+            skipped = missing | extra
     try:
         module.load_state_dict(state, strict=True)
     except RuntimeError as e:
@@ -62,3 +85,4 @@ def load_state_dict_checked(module: torch.nn.Module, state: dict, path: Path) ->
         raise SatposeError(
             f"{path}: weights do not fit the network of this config ({' '.join(first[:2])})"
         ) from None
+    return sorted(skipped)

@@ -81,6 +81,7 @@ class Renderer:
 
         self.work = EffectsWork()  # scratch arrays of the camera effects, per renderer
         self._pinhole, self._maps = distortion.pinhole_plan(camera)
+        self._limit = self._pinhole.size  # what the targets made below can hold
         # The sky (Earth) is smooth: rendered at half resolution for large images.
         self._sky_scale = 2 if camera.width >= 960 else 1
         self._setup_programs()
@@ -365,6 +366,17 @@ class Renderer:
         scene = SceneParams() if scene is None else scene
         lay = self.layers(q, r, scene)
         return apply_camera_effects(lay, scene, self.camera, self.work), lay.mask
+
+    def use_camera(self, camera: Camera) -> None:
+        """Render through ``camera`` from now on: a pinhole camera (no distortion, as
+        this renderer's) no larger than the one it was made with, typically a window
+        of a larger camera (the same focal lengths, the principal point shifted), so
+        that a crop is rendered at its own resolution."""
+        if any(camera.dist) or self._maps is not None:
+            raise ValueError("use_camera: pinhole cameras only (no distortion)")
+        if camera.width > self._limit[0] or camera.height > self._limit[1]:
+            raise ValueError(f"use_camera: {camera.size} is larger than {self._limit}")
+        self.camera = self._pinhole = camera
 
     def release(self) -> None:
         """Free the OpenGL context."""

@@ -85,17 +85,32 @@ class Networks:
     def lr(self) -> float:
         return self.optimizer.param_groups[0]["lr"]
 
-    def load_initial(self, source: str) -> None:
+    def load_initial(self, source: str) -> list[str]:
         """Start from the best networks of a run folder or a shipped model (a
-        fine-tune): both networks' weights, which must fit this config's networks."""
+        fine-tune): both networks' weights, which must fit this config's networks,
+        except for pose-network heads that one side lacks (a head not in the weights
+        starts from random weights; one this config does not use is dropped).
+        Returns a line for each such head."""
         from satpose.model.weights import load_state_dict_checked, load_weights
         from satpose.zoo import resolve_run
 
         run = resolve_run(source)
+        notes = []
         for kind, module in (("detector", self.detector), ("pose", self.pose)):
             path = run / f"{kind}.safetensors"
             state, _ = load_weights(path, kind=kind)
-            load_state_dict_checked(module, state, path)
+            heads = getattr(module, "HEAD_MODULES", {})
+            optional = tuple(m for mods in heads.values() for m in mods)
+            skipped = load_state_dict_checked(module, state, path, optional=optional)
+            for name, mods in heads.items():
+                if any(m in skipped for m in mods):
+                    own = any(hasattr(module, m) for m in mods)
+                    notes.append(
+                        f"{path}: no {name} head in these weights: it starts from random weights"
+                        if own
+                        else f"{path}: its {name} head is not in this config: not used"
+                    )
+        return notes
 
     def load(self, state: dict[str, Any]) -> None:
         """Weights, optimiser, scheduler and scaler from a checkpoint's state

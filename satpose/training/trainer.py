@@ -113,7 +113,9 @@ class Trainer:
         if resuming:
             self.resume()
         elif self.cfg.weights:
-            self.nets.load_initial(self.cfg.weights)
+            for note in self.nets.load_initial(self.cfg.weights):
+                if self.info.is_main:
+                    tqdm.write(note)
         self.nets.wrap_ddp(self.info, self.device, self.cfg)
         if self.info.is_main:
             self._write_records(resuming)

@@ -36,8 +36,8 @@ def _metric_lines(metrics: dict) -> dict[str, str]:
     return out
 
 
-def _check_run(run: Path) -> None:
-    missing = [f for f in FILES[:3] if not (run / f).is_file()]
+def _check_run(run: Path, needs: tuple[str, ...] = FILES[:3]) -> None:
+    missing = [f for f in needs if not (run / f).is_file()]
     if missing:
         raise SatposeError(f"{run}: not a finished run folder (missing {', '.join(missing)})")
 
@@ -68,8 +68,11 @@ def ship(
     run = Path(run)
     folder = Path(dest) if dest is not None else ZOO_DIR / name
     det_run = run if detector_from is None else Path(detector_from)
-    for r in {run, det_run}:
-        _check_run(r)
+    if det_run == run:
+        _check_run(run)
+    else:  # each run needs only what it gives
+        _check_run(run, ("config.yaml", "pose.safetensors"))
+        _check_run(det_run, ("config.yaml", "detector.safetensors"))
     folder.mkdir(parents=True, exist_ok=True)
     for f in FILES:
         source = det_run if f == "detector.safetensors" else run

@@ -491,3 +491,37 @@ def test_channels_last_layout_gives_the_same_networks(tmp_path, tiny_config, cha
     state, _ = W.load_weights(tmp_path / "detector.safetensors", kind="detector")
     for k, v in ref.detector.state_dict().items():
         assert state[k].is_contiguous() and torch.equal(state[k], v), k
+
+
+def test_fine_tune_from_weights_with_other_pose_heads(tmp_path, tiny_config):
+    from satpose.training.networks import Networks
+
+    both = tiny_config(**{"model.pose.heads": ["transformer", "keypoints"]})
+    kp_only = tiny_config(**{"model.pose.heads": ["keypoints"]})
+    torch.manual_seed(1)
+    src = Networks.build(kp_only, torch.device("cpu"), 10)
+    src.save_weights(tmp_path / "src", kp_only)
+    torch.manual_seed(2)
+    nets = Networks.build(both, torch.device("cpu"), 10)
+    before = {k: v.clone() for k, v in nets.pose.state_dict().items()}
+    notes = nets.load_initial(str(tmp_path / "src"))
+    assert len(notes) == 1 and "no transformer head" in notes[0]
+    got, want = nets.pose.state_dict(), src.pose.state_dict()
+    for k, v in got.items():
+        if k.startswith(("translation.", "orientation.")):
+            assert torch.equal(v, before[k]), k  # kept its initial weights
+        else:
+            assert torch.equal(v, want[k]), k  # backbone and keypoint head loaded
+    for k, v in nets.detector.state_dict().items():
+        assert torch.equal(v, src.detector.state_dict()[k]), k
+    # the other way: the transformer head of the weights is dropped
+    nets.save_weights(tmp_path / "both", both)
+    back = Networks.build(kp_only, torch.device("cpu"), 10)
+    notes = back.load_initial(str(tmp_path / "both"))
+    assert len(notes) == 1 and "not in this config" in notes[0]
+    for k, v in back.pose.state_dict().items():
+        assert torch.equal(v, got[k]), k
+    # a different backbone is still an error
+    other = tiny_config(**{"model.pose.heads": ["keypoints"], "model.pose.backbone": "lcnet_050"})
+    with pytest.raises(SatposeError, match="do not fit"):
+        Networks.build(other, torch.device("cpu"), 10).load_initial(str(tmp_path / "src"))

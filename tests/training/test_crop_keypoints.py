@@ -1,0 +1,90 @@
+"""Keypoint pre-training on directly rendered crops: the crops agree with full renders,
+training resumes where it stopped, and its run folder ships with another detector."""
+
+from __future__ import annotations
+
+import csv
+
+import cv2
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+pytest.importorskip("moderngl")
+
+from satpose.training import crop_keypoints as ck  # noqa: E402
+
+
+def test_rendered_crops_are_the_crops_of_full_renders(tmp_path):
+    from satpose.geometry import Camera, CropTransform, apply_crop
+    from satpose.render import Renderer
+    from satpose.render.scene import SYNTHETIC, sample_pose, sample_scene
+
+    size, seed = (480, 300), 5
+    (shard,) = ck.render_shards(tmp_path, seed=seed, n=3, shard=3, crop=64, size=size)
+    d = np.load(shard)
+    cam = Camera.speed().scaled(*size)
+    ren = Renderer(cam)
+    for j in range(3):
+        rng = np.random.default_rng([seed, j])
+        q, r = sample_pose(rng, cam)
+        np.testing.assert_allclose(np.r_[q, r], np.r_[d["q"][j], d["r"][j]])
+        full, _ = ren.render(q, r, sample_scene(rng, cam, SYNTHETIC))
+        cut = apply_crop(full, CropTransform(*d["crop"][j], 64, 64))
+        a, b = (
+            cv2.GaussianBlur(x.astype(np.float32) / 255, (0, 0), 2.0) for x in (cut, d["images"][j])
+        )
+        assert np.corrcoef(a.ravel(), b.ravel())[0, 1] > 0.9, j
+        assert np.abs(a - b).mean() < 0.03, j
+        # the keypoints are the projected body keypoints in crop pixels
+        assert np.isfinite(d["kp"][j]).all()
+    ren.release()
+    with pytest.raises(ValueError, match="larger"):
+        Renderer(cam).use_camera(Camera(cam.fx, cam.fy, 0.0, 0.0, 2000, 2000))
+
+
+def test_training_resumes_and_its_run_ships(tmp_path):
+    from satpose.config import load_preset
+    from satpose.fileio import atomic_write_text
+    from satpose.inference.torch_backend import load_run
+    from satpose.model import create_detector
+    from satpose.model.weights import save_weights
+    from satpose.zoo.ship import ship
+
+    ck.render_shards(tmp_path / "crops", seed=1, n=8, shard=4)
+    ck.render_shards(tmp_path / "val", seed=2, n=4, shard=4)
+    run = tmp_path / "run"
+    first = ck.train(run, tmp_path / "crops", tmp_path / "val", steps=2, batch=4, eval_every=2)
+    assert first["step"] == 2 and first["pool"] == 8
+    assert 0.0 <= first["val_pnp_solved"] <= 1.0 and first["val_kp_median_px"] > 0
+    saved = torch.load(run / "last.pt", weights_only=False)
+    last = ck.train(run, tmp_path / "crops", tmp_path / "val", steps=4, batch=4, eval_every=2)
+    assert last["step"] == 4 and last["time_s"] > first["time_s"]
+    rows = list(csv.DictReader((run / "history.csv").open()))
+    assert [r["step"] for r in rows] == ["2", "4"]
+    again = torch.load(run / "last.pt", weights_only=False)
+    weights = [
+        k
+        for k in saved["net"]
+        if not k.endswith(("running_mean", "running_var", "batches_tracked"))
+    ]
+    moved = [not torch.equal(again["net"][k], saved["net"][k]) for k in weights]
+    assert any(moved)  # the two steps after the resume trained the network's weights
+    # shipped with a detector of another run: predict's networks load
+    det_run = tmp_path / "det"
+    det_run.mkdir()
+    cfg = load_preset("quick")
+    atomic_write_text(det_run / "config.yaml", cfg.to_yaml())
+    det = create_detector(cfg.model.detector)
+    save_weights(
+        det_run / "detector.safetensors",
+        det.state_dict(),
+        kind="detector",
+        config=cfg.model.detector.model_dump(mode="json"),
+    )
+    folder = ship(
+        run, "kp", {"summary": "test"}, dest=tmp_path / "zoo" / "kp", detector_from=det_run
+    )
+    pipeline, config, camera = load_run(folder)
+    assert list(config.model.pose.heads) == ["keypoints"]
+    assert camera.size == (960, 600)
