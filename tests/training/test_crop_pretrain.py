@@ -1,5 +1,5 @@
-"""Keypoint pre-training on directly rendered crops: the crops agree with full renders,
-training resumes where it stopped, and its run folder ships with another detector."""
+"""Pre-training on directly rendered crops: the crops agree with full renders, both
+phases train and resume where they stopped, and the run ships with another detector."""
 
 from __future__ import annotations
 
@@ -12,7 +12,8 @@ import pytest
 torch = pytest.importorskip("torch")
 pytest.importorskip("moderngl")
 
-from satpose.training import crop_keypoints as ck  # noqa: E402
+from satpose.training import crop_pretrain as cp  # noqa: E402
+from satpose.training import crops as ck  # noqa: E402
 
 
 def test_rendered_crops_are_the_crops_of_full_renders(tmp_path):
@@ -54,11 +55,11 @@ def test_training_resumes_and_its_run_ships(tmp_path):
     ck.render_shards(tmp_path / "crops", seed=1, n=8, shard=4)
     ck.render_shards(tmp_path / "val", seed=2, n=4, shard=4)
     run = tmp_path / "run"
-    first = ck.train(run, tmp_path / "crops", tmp_path / "val", steps=2, batch=4, eval_every=2)
+    first = cp.train(run, tmp_path / "crops", tmp_path / "val", steps=2, batch=4, eval_every=2)
     assert first["step"] == 2 and first["pool"] == 8
-    assert 0.0 <= first["val_pnp_solved"] <= 1.0 and first["val_kp_median_px"] > 0
+    assert 0.0 <= first["val_keypoints_solved"] <= 1.0 and first["val_kp_median_px"] > 0
     saved = torch.load(run / "last.pt", weights_only=False)
-    last = ck.train(run, tmp_path / "crops", tmp_path / "val", steps=4, batch=4, eval_every=2)
+    last = cp.train(run, tmp_path / "crops", tmp_path / "val", steps=4, batch=4, eval_every=2)
     assert last["step"] == 4 and last["time_s"] > first["time_s"]
     rows = list(csv.DictReader((run / "history.csv").open()))
     assert [r["step"] for r in rows] == ["2", "4"]
@@ -70,6 +71,19 @@ def test_training_resumes_and_its_run_ships(tmp_path):
     ]
     moved = [not torch.equal(again["net"][k], saved["net"][k]) for k in weights]
     assert any(moved)  # the two steps after the resume trained the network's weights
+    # phase 2: the transformer head on the frozen rest
+    both = tmp_path / "both"
+    kw = dict(phase="transformer", init=run, batch=4, eval_every=2)
+    row = cp.train(both, tmp_path / "crops", tmp_path / "val", steps=2, **kw)
+    assert row["val_fused_solved"] == 1.0 and "val_transformer_median_t_rel" in row
+    from satpose.model.weights import load_weights
+
+    kp_state = load_weights(run / "pose.safetensors", kind="pose")[0]
+    both_state = load_weights(both / "pose.safetensors", kind="pose")[0]
+    assert any(k.startswith("translation.") for k in both_state)
+    for k, v in kp_state.items():  # the backbone and keypoint head did not move
+        assert torch.equal(v, both_state[k]), k
+    run = both
     # shipped with a detector of another run: predict's networks load
     det_run = tmp_path / "det"
     det_run.mkdir()
@@ -86,5 +100,5 @@ def test_training_resumes_and_its_run_ships(tmp_path):
         run, "kp", {"summary": "test"}, dest=tmp_path / "zoo" / "kp", detector_from=det_run
     )
     pipeline, config, camera = load_run(folder)
-    assert list(config.model.pose.heads) == ["keypoints"]
+    assert list(config.model.pose.heads) == ["transformer", "keypoints"]
     assert camera.size == (960, 600)

@@ -1,0 +1,254 @@
+"""Pre-training the quick preset's pose network on crops rendered directly.
+
+From random weights the keypoint head learns only from very many distinct views
+(docs/shipped_models.md): far more than a set of full 960x600 renders that a CPU can
+make and decode. So it trains on crops rendered about the true box
+(:mod:`satpose.training.crops`, shards that a second process can keep adding while
+this one trains), in two phases:
+
+1. ``keypoints``: the backbone and the keypoint head (the pose network with the
+   keypoint head alone), :func:`keypoint_loss` as in ``satpose train``, in-plane
+   rotations, zoom, shift and photometric jitter;
+2. ``transformer``: the paper's dual-channel transformer head added on the frozen
+   backbone and keypoint head of phase 1 (``--init``), trained on the same crops with
+   ``satpose train``'s pose loss (photometric jitter only: the crop's pose is its
+   label), so that the fused estimate has its fallback and its position check.
+
+Each phase writes a run folder (``pose.safetensors``: the best validation so far,
+``config.yaml``, ``dataset.json``, ``history.csv``), resumes from its ``last.pt``,
+and is shipped with another run's detector (``python -m satpose.zoo.ship RUN NAME
+--detector-from DETECTOR_RUN``):
+
+    python -m satpose.training.crop_pretrain render CROPS --n 8000 --seed 11
+    python -m satpose.training.crop_pretrain render VAL --n 500 --seed 12
+    python -m satpose.training.crop_pretrain train KP_RUN --crops CROPS --val VAL --steps 13000
+    python -m satpose.training.crop_pretrain train RUN --phase transformer --init KP_RUN \\
+        --crops CROPS --val VAL --steps 3000
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from satpose.training.crops import ShardPool, augment_crop, load_val, render_shards, score
+
+#: what each phase trains: the pose network's heads, and which of its modules
+PHASES = {
+    "keypoints": (["keypoints"], None),
+    "transformer": (["transformer", "keypoints"], ("translation.", "orientation.")),
+}
+
+
+def _config(phase: str):
+    """The quick preset with the phase's pose-network heads."""
+    from satpose.config import apply_overrides, load_preset
+
+    return apply_overrides(load_preset("quick"), {"model.pose.heads": PHASES[phase][0]})
+
+
+def _append_row(path: Path, row: dict) -> None:
+    """Append ``row`` to a CSV file; a row with new columns rewrites the file with them
+    all (the earlier rows' new cells empty)."""
+    import csv
+    import io
+
+    from satpose.fileio import atomic_write_text
+
+    rows = list(csv.DictReader(path.open())) if path.is_file() else []
+    names = list(dict.fromkeys([*(rows[0] if rows else {}), *row]))
+    text = io.StringIO()
+    out = csv.DictWriter(text, fieldnames=names, lineterminator="\n")
+    out.writeheader()
+    out.writerows([*rows, row])
+    atomic_write_text(path, text.getvalue())
+
+
+def _write_run(run: Path, net, cfg, val: dict, row: dict, best: bool) -> None:
+    """The run folder's records; the network as ``pose.safetensors`` when ``best``."""
+    import json
+
+    from satpose.fileio import atomic_write_text
+    from satpose.model.weights import save_weights
+
+    fx, fy, cx, cy, w, h = (float(v) for v in val["camera"])
+    camera = {"fx": fx, "fy": fy, "cx": cx, "cy": cy, "width": int(w), "height": int(h)}
+    record = {"path": "rendered crops", "layout": "speed", "camera": camera | {"dist": [0.0] * 5}}
+    atomic_write_text(run / "dataset.json", json.dumps(record, indent=2) + "\n")
+    atomic_write_text(run / "config.yaml", cfg.to_yaml())
+    if best:
+        config = cfg.model.pose.model_dump(mode="json")
+        save_weights(run / "pose.safetensors", net.state_dict(), kind="pose", config=config)
+    _append_row(run / "history.csv", row)
+
+
+def _network(phase: str, cfg, init: Path | None):
+    """The phase's network, its trained parameters, and a function that puts it in
+    training mode (the frozen modules of phase 2 keep their BatchNorm statistics)."""
+    import torch
+
+    from satpose.model import create_pose_net
+    from satpose.model.weights import load_state_dict_checked, load_weights
+
+    net = create_pose_net(cfg.model.pose).to(memory_format=torch.channels_last)
+    trained = PHASES[phase][1]
+    if trained is None:
+        return net, list(net.parameters()), net.train
+    if init is None:
+        raise ValueError(f"phase {phase!r} starts from a keypoint run: give init")
+    path = Path(init) / "pose.safetensors"
+    heads = tuple(m for mods in net.HEAD_MODULES.values() for m in mods)
+    load_state_dict_checked(net, load_weights(path, kind="pose")[0], path, optional=heads)
+    params = []
+    for name, p in net.named_parameters():
+        p.requires_grad_(name.startswith(trained))
+        if p.requires_grad:
+            params.append(p)
+
+    def train_mode() -> None:
+        net.eval()
+        for name in ("translation", "orientation"):
+            getattr(net, name).train()
+
+    return net, params, train_mode
+
+
+def _loss(phase: str, net, pool: ShardPool, idx: np.ndarray, rng, cfg):
+    """The phase's loss on the pool's crops ``idx`` (augmented with ``rng``)."""
+    import torch
+
+    from satpose.geometry import Camera
+    from satpose.model.pose_param import encode_pose
+    from satpose.training.losses import keypoint_loss, pose_loss
+
+    geometric = phase == "keypoints"
+    xb, kb = zip(
+        *(augment_crop(pool.images[i], pool.kp[i], rng, geometric=geometric) for i in idx),
+        strict=True,
+    )
+    x = torch.from_numpy(np.stack(xb))[:, None]
+    out = net(x)
+    if geometric:
+        kp, s = torch.from_numpy(np.stack(kb)), x.shape[-1]
+        valid = ((kp >= 0) & (kp <= s - 1)).all(-1)
+        l1, js = keypoint_loss(out["heatmaps"], kp, valid, net.heatmap_stride, 4.0)
+        return l1 / (s / 2) + js, l1.item()
+    fx, fy, cx, cy, w, h = pool.camera
+    s = x.shape[-1]
+    crops = np.c_[pool.crop[idx], np.full((len(idx), 2), s)]
+    t, q = encode_pose(pool.q[idx], pool.r[idx], crops, Camera(fx, fy, cx, cy, int(w), int(h)))
+    target = {"t": torch.from_numpy(t).float(), "q": torch.from_numpy(q).float()}
+    weights = {"t": cfg.loss.t_weight, "q": cfg.loss.q_weight}
+    loss = pose_loss(out, target, weights, rotation_kind=cfg.loss.rotation, beta=cfg.loss.beta)
+    return loss["total"], loss["total"].item()
+
+
+def train(
+    run: Path,
+    crops: Path,
+    val_dir: Path,
+    *,
+    steps: int,
+    phase: str = "keypoints",
+    init: Path | None = None,
+    minutes: float | None = None,
+    batch: int = 32,
+    lr: float = 2e-3,
+    warmup: int = 500,
+    eval_every: int = 500,
+    seed: int = 0,
+) -> dict | None:
+    """Train (or go on training) ``run`` for ``steps`` steps in all, at most ``minutes``
+    of this call; the cosine ends at ``steps``. Returns the last validation row."""
+    import torch
+
+    run = Path(run)
+    run.mkdir(parents=True, exist_ok=True)
+    cfg = _config(phase)
+    net, params, train_mode = _network(phase, cfg, init)
+    opt = torch.optim.AdamW(params, lr, weight_decay=1e-4)
+
+    def factor(s: int) -> float:  # linear warm-up, then a cosine down to 2 %
+        cos = 0.5 * (1 + math.cos(math.pi * min(1.0, s / steps)))
+        return min(1.0, (s + 1) / warmup) * (0.02 + 0.98 * cos)
+
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, factor)
+    step, best, last, elapsed0 = 0, math.inf, None, 0.0
+    if (run / "last.pt").is_file():
+        st = torch.load(run / "last.pt", weights_only=False)
+        net.load_state_dict(st["net"])
+        opt.load_state_dict(st["opt"])
+        sched.load_state_dict(st["sched"])
+        step, best, elapsed0 = st["step"], st["best"], st["seconds"]
+    pool, val = ShardPool(crops), load_val(val_dir)
+    key = "val_kp_median_px" if phase == "keypoints" else "val_transformer_median_t_rel"
+    t0, losses = time.monotonic(), []
+    while step < steps and (minutes is None or time.monotonic() - t0 < 60 * minutes):
+        if step % 200 == 0:
+            pool.refresh()
+        rng = np.random.default_rng([seed, step])
+        train_mode()
+        loss, shown = _loss(phase, net, pool, rng.integers(0, len(pool), batch), rng, cfg)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(params, 5.0)
+        opt.step()
+        sched.step()
+        step += 1
+        losses.append(shown)
+        if step % eval_every == 0 or step == steps:
+            seconds = elapsed0 + time.monotonic() - t0
+            last = {"step": step, "samples": step * batch, "pool": len(pool)}
+            last |= {"train_loss": float(np.mean(losses)), **score(net, val)}
+            last |= {"lr": opt.param_groups[0]["lr"], "time_s": round(seconds, 1)}
+            losses = []
+            is_best, best = last[key] < best, min(best, last[key])
+            _write_run(run, net, cfg, val, last, is_best)
+            state = {"net": net.state_dict(), "opt": opt.state_dict(), "sched": sched.state_dict()}
+            torch.save(state | {"step": step, "best": best, "seconds": seconds}, run / "tmp.pt")
+            os.replace(run / "tmp.pt", run / "last.pt")
+            print(" ".join(f"{k} {v:.4g}" for k, v in last.items()), flush=True)
+    return last
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("render", help="render training or validation crops into shards")
+    r.add_argument("out", type=Path)
+    r.add_argument("--n", type=int, required=True)
+    r.add_argument("--seed", type=int, required=True)
+    r.add_argument("--start", type=int, default=0)
+    r.add_argument("--shard", type=int, default=1000)
+    t = sub.add_parser("train", help="train (or go on training) a run on the shards")
+    t.add_argument("run", type=Path)
+    t.add_argument("--crops", type=Path, required=True)
+    t.add_argument("--val", type=Path, required=True)
+    t.add_argument("--steps", type=int, required=True, help="in all; the cosine ends there")
+    t.add_argument("--phase", choices=sorted(PHASES), default="keypoints")
+    t.add_argument("--init", type=Path, help="phase transformer: the keypoint run")
+    t.add_argument("--minutes", type=float, default=None, help="of this call")
+    t.add_argument("--batch", type=int, default=32)
+    t.add_argument("--lr", type=float, default=2e-3)
+    t.add_argument("--eval-every", type=int, default=500)
+    t.add_argument("--threads", type=int, default=1)
+    a = ap.parse_args(argv)
+    if a.cmd == "render":
+        for p in render_shards(a.out, seed=a.seed, n=a.n, start=a.start, shard=a.shard):
+            print(p, flush=True)
+        return 0
+    import torch
+
+    torch.set_num_threads(a.threads)
+    kw = dict(steps=a.steps, phase=a.phase, init=a.init, minutes=a.minutes, batch=a.batch)
+    train(a.run, a.crops, a.val, lr=a.lr, eval_every=a.eval_every, **kw)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,197 @@
+"""Training crops rendered directly, and their scoring (:mod:`.crop_pretrain` trains on them).
+
+Each crop is a window about the (jittered) true box of a SPEED-like pose, rendered at
+the window's own resolution through the shifted camera (:meth:`Renderer.use_camera`)
+and cut to the crop size by the pipeline's own :func:`~satpose.geometry.apply_crop`
+(about 15 ms a crop on one core), written in shards of 1,000 with the crop's
+keypoints, pose and window. Written here because no library renders this way.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+SHARD = "shard_{seed}_{start:07d}.npz"
+
+
+def render_shards(
+    out: Path,
+    *,
+    seed: int,
+    n: int,
+    start: int = 0,
+    shard: int = 1000,
+    crop: int = 128,
+    size: tuple[int, int] = (960, 600),
+    scale: float = 1.25,
+    jitter: tuple[float, float] = (0.1, 0.15),
+) -> list[Path]:
+    """Render crops ``start .. start + n`` of ``seed`` into shards under ``out`` (those
+    already there are kept); returns the shards written. Each holds ``images (m, crop,
+    crop)`` uint8, ``kp (m, 11, 2)`` crop pixels, ``crop (m, 4)`` the window (x0, y0,
+    width, height) in full-image pixels, ``q``, ``r``, ``earth`` and the camera."""
+    from satpose.geometry import Camera, CropTransform, apply_crop, crop_window, project_points
+    from satpose.render.camera_effects import apply_camera_effects
+    from satpose.render.renderer import Renderer
+    from satpose.render.scene import SYNTHETIC, sample_pose, sample_scene
+    from satpose.tango import KEYPOINTS
+
+    w, h = size
+    cam = Camera.speed().scaled(w, h)
+    side = 1024  # the largest window rendered (larger ones are rendered at this side)
+    ren = Renderer(Camera(cam.fx, cam.fy, side / 2, side / 2, side, side))
+    verts = ren.mesh.vertices
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    for s0 in range(start, start + n, shard):
+        path = out / SHARD.format(seed=seed, start=s0)
+        if path.exists():
+            continue
+        m = min(shard, start + n - s0)
+        rec = {
+            "images": np.zeros((m, crop, crop), np.uint8),
+            "kp": np.zeros((m, len(KEYPOINTS), 2), np.float32),
+            "q": np.zeros((m, 4)),
+            "r": np.zeros((m, 3)),
+            "crop": np.zeros((m, 4)),
+            "earth": np.zeros(m, bool),
+        }
+        for j in range(m):
+            rng = np.random.default_rng([seed, s0 + j])
+            q, r = sample_pose(rng, cam)
+            scene = sample_scene(rng, cam, SYNTHETIC)
+            uv = project_points(verts, q, r, cam)
+            uv = uv[np.isfinite(uv).all(1)]
+            box = np.clip([*uv.min(0), *uv.max(0)], -0.5, [w - 0.5, h - 0.5, w - 0.5, h - 0.5])
+            cw = crop_window(box, (crop, crop), scale=scale, jitter=jitter, rng=rng)
+            x0, y0 = int(np.floor(cw.x0)), int(np.floor(cw.y0))
+            nw = min(int(np.ceil(cw.width)) + 2, side)
+            ren.use_camera(Camera(cam.fx, cam.fy, cam.cx - x0, cam.cy - y0, nw, nw))
+            img = apply_camera_effects(ren.layers(q, r, scene), scene, cam)
+            # outside the full image there is nothing (apply_crop pads with 0 there too)
+            xs, ys = np.arange(nw) + x0, np.arange(nw) + y0
+            img[(ys < 0) | (ys >= h), :] = 0
+            img[:, (xs < 0) | (xs >= w)] = 0
+            local = CropTransform(cw.x0 - x0, cw.y0 - y0, cw.width, cw.height, crop, crop)
+            rec["images"][j] = apply_crop(img, local)
+            rec["kp"][j] = cw.to_crop(project_points(KEYPOINTS, q, r, cam))
+            rec["q"][j], rec["r"][j] = q, r
+            rec["crop"][j] = [cw.x0, cw.y0, cw.width, cw.height]
+            rec["earth"][j] = scene.earth is not None
+        tmp = path.with_suffix(".tmp.npz")
+        np.savez(tmp, **rec, camera=np.array([cam.fx, cam.fy, cam.cx, cam.cy, w, h]))
+        tmp.rename(path)
+        written.append(path)
+    ren.release()
+    return written
+
+
+def augment_crop(
+    img: np.ndarray, kp: np.ndarray, rng: np.random.Generator, *, geometric: bool = True
+):
+    """A training crop in [0, 1] and its keypoints: an in-plane rotation (any angle),
+    a little zoom and shift (``geometric``: the pose of the crop changes, its
+    keypoints follow), gamma / gain / offset, blur and noise."""
+    import cv2
+
+    s = img.shape[0]
+    c = (s - 1) / 2.0
+    m = cv2.getRotationMatrix2D((c, c), rng.uniform(-180, 180), np.exp(rng.uniform(-0.1, 0.1)))
+    m[:, 2] += rng.uniform(-0.06, 0.06, 2) * s
+    if not geometric:
+        m = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    x = cv2.warpAffine(img, m, (s, s), flags=cv2.INTER_LINEAR, borderValue=0)
+    x = x.astype(np.float32) / 255.0
+    if rng.random() < 0.8:
+        g, a, b = np.exp(rng.normal(0, 0.25)), np.exp(rng.normal(0, 0.25)), rng.normal(0, 0.04)
+        x = np.clip(a * np.power(x, g) + b, 0, 1)
+    if rng.random() < 0.3:
+        x = cv2.GaussianBlur(x, (0, 0), rng.uniform(0.3, 1.2))
+    if rng.random() < 0.5:
+        x = np.clip(x + rng.normal(0, rng.uniform(0.01, 0.06), x.shape), 0, 1)
+    return x.astype(np.float32), (kp @ m[:, :2].T + m[:, 2]).astype(np.float32)
+
+
+class ShardPool:
+    """The crops of every shard in a folder (their images, keypoints, poses and
+    windows, and the camera), grown by :meth:`refresh`."""
+
+    def __init__(self, folder: Path) -> None:
+        self.folder, self.files = Path(folder), []
+        self.images = np.zeros((0, 1, 1), np.uint8)
+        self.kp = np.zeros((0, 11, 2), np.float32)
+        self.q, self.r, self.crop = np.zeros((0, 4)), np.zeros((0, 3)), np.zeros((0, 4))
+        self.refresh()
+
+    def refresh(self) -> None:
+        files = sorted(str(p) for p in self.folder.glob("shard_*.npz") if ".tmp" not in p.name)
+        new = [f for f in files if f not in self.files]
+        if new:
+            parts = [np.load(f) for f in new]
+            ims = [p["images"] for p in parts]
+            self.images = np.concatenate(([self.images] if len(self.images) else []) + ims)
+            for k in ("kp", "q", "r", "crop"):
+                setattr(self, k, np.concatenate([getattr(self, k), *(p[k] for p in parts)]))
+            self.camera = parts[-1]["camera"]  # (fx, fy, cx, cy, width, height)
+            self.files += new
+
+    def __len__(self) -> int:
+        return len(self.images)
+
+
+def load_val(folder: Path) -> dict:
+    """All crops of ``folder``'s shards, with their records, as one dict of arrays."""
+    parts = [np.load(p) for p in sorted(Path(folder).glob("shard_*.npz"))]
+    if not parts:
+        from satpose.errors import SatposeError
+
+        raise SatposeError(f"{folder}: no shard_*.npz (render them first)")
+    d = {k: np.concatenate([p[k] for p in parts]) for k in ("images", "kp", "q", "r", "crop")}
+    d["camera"] = parts[0]["camera"]
+    return d
+
+
+def score(net, val: dict, batch: int = 100, settings=None) -> dict:
+    """Keypoint error (crop pixels) and each method's pose, decoded as the pipeline does
+    (:func:`~satpose.inference.decode.decode_outputs`), on validation crops; a pose
+    that is not found counts as 180 deg and 100 %."""
+    import torch
+
+    from satpose.geometry import Camera, CropTransform
+    from satpose.inference.decode import decode_outputs
+    from satpose.metrics import relative_translation_error, rotation_error_deg
+
+    fx, fy, cx, cy, w, h = val["camera"]
+    cam = Camera(fx, fy, cx, cy, int(w), int(h))
+    s = val["images"].shape[1]
+    crops = [CropTransform(*c, s, s) for c in val["crop"]]
+    net.eval()
+    with torch.no_grad():
+        parts = [
+            net(torch.from_numpy(val["images"][i : i + batch, None] / np.float32(255)))
+            for i in range(0, len(crops), batch)
+        ]
+    outputs = {k: torch.cat([p[k] for p in parts]).numpy() for k in parts[0]}
+    dec = decode_outputs(outputs, crops, [cam] * len(crops), settings)
+    row = {}
+    if "keypoints" in dec:
+        uv_crop = np.stack([c.to_crop(u) for c, u in zip(crops, dec["keypoints"], strict=True)])
+        inside = ((val["kp"] >= 0) & (val["kp"] <= s - 1)).all(-1)
+        err = np.linalg.norm(uv_crop - val["kp"], axis=-1)[inside]
+        row |= {"val_kp_median_px": float(np.median(err)), "val_kp_mean_px": float(np.mean(err))}
+    for method, (q, r) in dec["poses"].items():
+        ok = np.isfinite(q).all(1) & np.isfinite(r).all(1)
+        e_r = np.full(len(q), 180.0)
+        e_t = np.ones(len(q))
+        e_r[ok] = rotation_error_deg(q[ok], val["q"][ok])
+        e_t[ok] = relative_translation_error(r[ok], val["r"][ok])
+        row |= {
+            f"val_{method}_solved": float(np.mean(ok)),
+            f"val_{method}_median_rot_deg": float(np.median(e_r)),
+            f"val_{method}_share_rot_over_90": float(np.mean(e_r > 90)),
+            f"val_{method}_median_t_rel": float(np.median(e_t)),
+        }
+    return row
