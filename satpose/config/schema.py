@@ -105,9 +105,10 @@ class LossConfig(_Strict):
 class RuntimeConfig(_Strict):
     device: Literal["auto", "cpu", "cuda"] = "auto"
     amp: bool = True  # mixed precision; used on CUDA only
-    # the networks in channels-last (NHWC) memory order, for training and inference:
-    # on a CPU the quick preset's training step takes about 0.6-0.7x the time of NCHW
-    # (bench/bench_model.py --preset quick); on a GPU it is the layout AMP wants
+    # the networks in channels-last (NHWC) memory order, for training and inference: on
+    # a CPU the quick preset's detector step took 0.79x the time of NCHW, detector +
+    # pose 0.88x (bench/bench_model.py --preset quick), and its first epoch of
+    # `satpose train` 0.84x; on a GPU it is the layout AMP wants
     channels_last: bool = True
     minutes: float | None = Field(None, gt=0.0)  # wall-time cap, stops cleanly
     # shorten the schedule (cosine end) to finish within `minutes`, from the measured

@@ -212,7 +212,8 @@ def train(
             state = {"net": net.state_dict(), "opt": opt.state_dict(), "sched": sched.state_dict()}
             torch.save(state | {"step": step, "best": best, "seconds": seconds}, run / "tmp.pt")
             os.replace(run / "tmp.pt", run / "last.pt")
-            print(" ".join(f"{k} {v:.4g}" for k, v in last.items()), flush=True)
+            shown = (f"{k} {v}" if isinstance(v, int) else f"{k} {v:.4g}" for k, v in last.items())
+            print(" ".join(shown), flush=True)
     return last
 
 
@@ -239,8 +240,12 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--threads", type=int, default=1)
     a = ap.parse_args(argv)
     if a.cmd == "render":
-        for p in render_shards(a.out, seed=a.seed, n=a.n, start=a.start, shard=a.shard):
-            print(p, flush=True)
+        t0 = time.monotonic()
+
+        def shown(path: Path) -> None:
+            print(f"{path} ({time.monotonic() - t0:.0f} s)", flush=True)
+
+        render_shards(a.out, seed=a.seed, n=a.n, start=a.start, shard=a.shard, on_shard=shown)
         return 0
     import torch
 

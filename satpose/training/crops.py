@@ -27,11 +27,13 @@ def render_shards(
     size: tuple[int, int] = (960, 600),
     scale: float = 1.25,
     jitter: tuple[float, float] = (0.1, 0.15),
+    on_shard=None,
 ) -> list[Path]:
     """Render crops ``start .. start + n`` of ``seed`` into shards under ``out`` (those
     already there are kept); returns the shards written. Each holds ``images (m, crop,
     crop)`` uint8, ``kp (m, 11, 2)`` crop pixels, ``crop (m, 4)`` the window (x0, y0,
-    width, height) in full-image pixels, ``q``, ``r``, ``earth`` and the camera."""
+    width, height) in full-image pixels, ``q``, ``r``, ``earth`` and the camera;
+    ``on_shard(path)`` is called as each is written."""
     from satpose.geometry import Camera, CropTransform, apply_crop, crop_window, project_points
     from satpose.render.camera_effects import apply_camera_effects
     from satpose.render.renderer import Renderer
@@ -85,6 +87,8 @@ def render_shards(
         np.savez(tmp, **rec, camera=np.array([cam.fx, cam.fy, cam.cx, cam.cy, w, h]))
         tmp.rename(path)
         written.append(path)
+        if on_shard is not None:
+            on_shard(path)
     ren.release()
     return written
 

@@ -97,13 +97,15 @@ def ship(
 
 
 def _training_line(run: Path) -> str:
-    """``"N validations, S steps, T s"`` from a run's ``history.csv`` ("" without one)."""
+    """``"N validations, S steps, T s"`` from a run's ``history.csv`` (its ``step`` and
+    ``time_s`` columns; "" without one)."""
+    import csv
+
     history = run / "history.csv"
-    rows = history.read_text().strip().splitlines()[1:] if history.is_file() else []
+    rows = list(csv.DictReader(history.open())) if history.is_file() else []
     if not rows:
         return ""
-    last = rows[-1].split(",")
-    return f"{len(rows)} validations, {last[1]} steps, {last[-1]} s"
+    return f"{len(rows)} validations, {rows[-1].get('step')} steps, {rows[-1].get('time_s')} s"
 
 
 def _json(d: dict) -> str:
