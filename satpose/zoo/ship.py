@@ -16,9 +16,10 @@ import argparse
 import shutil
 from pathlib import Path
 
+from satpose import zoo
 from satpose.errors import SatposeError
 from satpose.fileio import atomic_write_text, read_json
-from satpose.zoo import CARD, ZOO_DIR
+from satpose.zoo import CARD
 
 FILES = ("config.yaml", "detector.safetensors", "pose.safetensors", "train_histogram.json")
 
@@ -66,7 +67,7 @@ def ship(
     ``detector_from``: a run whose detector, with its section of the config, replaces
     ``run``'s."""
     run = Path(run)
-    folder = Path(dest) if dest is not None else ZOO_DIR / name
+    folder = Path(dest) if dest is not None else zoo.ZOO_DIR / name  # looked up now
     det_run = run if detector_from is None else Path(detector_from)
     if det_run == run:
         _check_run(run)
