@@ -33,8 +33,9 @@ METHODS = ("transformer", "keypoints", "fused")
 @dataclass(frozen=True)
 class KeypointSettings:
     """PnP's use of the keypoint head: keypoints with a heatmap confidence below
-    ``min_confidence`` are left out; ``ransac_px`` is the inlier threshold in
-    full-image pixels; a PnP pose needs ``min_inliers`` inliers. The fused pose keeps
+    ``min_confidence`` are left out; ``ransac_crop_px`` is RANSAC's inlier threshold
+    in crop pixels (the keypoints' own units: the same share of the spacecraft at any
+    image size or range); a PnP pose needs ``min_inliers`` inliers. The fused pose keeps
     the transformer's where PnP's position lies farther than ``max_t_disagreement``
     times the transformer's range from the transformer's position: the transformer's
     position is learnt long before the keypoints are (a 15-minute run: 9 % median
@@ -42,7 +43,7 @@ class KeypointSettings:
     by up to 38 times the range (median 14 on 24 images)."""
 
     min_confidence: float = 0.1
-    ransac_px: float = 8.0
+    ransac_crop_px: float = 4.0
     min_inliers: int = 6
     max_t_disagreement: float = 0.5
 
@@ -119,7 +120,7 @@ def decode_outputs(
             kw = dict(
                 confidence=conf[i],
                 min_confidence=ks.min_confidence,
-                ransac_px=ks.ransac_px,
+                ransac_px=ks.ransac_crop_px / crops[i].scale,
                 min_inliers=ks.min_inliers,
             )
             res = solve_pnp(uv[i], KEYPOINTS, cam, **kw)

@@ -36,9 +36,12 @@ class DemoSize:
     overrides: dict = field(default_factory=dict)
 
 
-#: Overrides of ``quick`` for a fine-tune from a shipped model: it starts with a trained
-#: detector, so the pose network trains on every step.
-FINE_TUNE = {"optim.pose_every": 1}
+#: Overrides of ``quick`` for a fine-tune from a shipped model: the pose network on
+#: every step, at a tenth of the preset's learning rates, the detector's at a twentieth
+#: (a fine-tune of an early tango-quick on the demo's 640x400 renders at the preset's rates
+#: went from 6.7 to 12.8 deg median validation rotation error in its second epoch and
+#: lost 0.03 IoU; with these its 8 epochs stayed at 6.6-10.5 deg and 0.827-0.842 IoU)
+FINE_TUNE = {"optim.pose_every": 1, "optim.lr": 1e-4, "optim.detector_lr": 2e-4}
 
 FULL = DemoSize("full", n_train=2000, n_test=100, size=(640, 400), max_train_minutes=15.0)
 #: Seconds, for the tests: tiny networks, a few steps.
