@@ -17,8 +17,8 @@ data:
     blur_sigma: 1.0
     noise_var: 0.0022
     blur_noise_p: 0.5
-    photometric_p: 0.3
-    rotate_p: 0.5
+    photometric_p: 0.0
+    rotate_p: 0.0
     max_rotate_deg: 180.0
 model:
   pose:
@@ -77,18 +77,18 @@ model:
     mask_head: true
 optim:
   lr: 0.001
-  detector_lr: 0.002
+  detector_lr: 0.004
   weight_decay: 0.0001
   betas:
   - 0.9
   - 0.999
   schedule: cosine
-  warmup_fraction: 0.005
+  warmup_fraction: 0.03
   min_lr_ratio: 0.01
-  epochs: 60
+  epochs: 40
   grad_clip: 5.0
   max_nonfinite: 20
-  pose_every: 1
+  pose_every: 4
 loss:
   t_weight: 1.0
   q_weight: 1.0
@@ -96,14 +96,15 @@ loss:
   beta: 0.01
   detector_weight: 1.0
   keypoint_weight: 1.0
-  mask_weight: 1.0
+  mask_weight: 3.0
 runtime:
   device: auto
   amp: true
-  minutes: null
-  fit_to_minutes: false
+  channels_last: true
+  minutes: 15.0
+  fit_to_minutes: true
   max_steps: null
-  checkpoint_every: 200
+  checkpoint_every: 100
   log_every: 10
   val_every: 1
   threads: 1
