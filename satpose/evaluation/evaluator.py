@@ -105,17 +105,7 @@ def evaluate_labels(
     if len(per_method) > 1 or (per_method and "transformer" not in per_method):
         # one summary per method on the same images and boxes (Table II's rows)
         summary["methods"] = {
-            name: summarize(
-                per_image_table(
-                    names,
-                    np.concatenate([p[0] for p in poses]),
-                    np.concatenate([p[1] for p in poses]),
-                    q_gt,
-                    r_gt,
-                    cat["box"],
-                    cat["gt"],
-                )
-            )
+            name: _method_summary(name, poses, names, q_gt, r_gt, cat["box"], cat["gt"])
             for name, poses in per_method.items()
         }
         used, counts = np.unique(cat["method"].astype(str), return_counts=True)
@@ -138,3 +128,21 @@ def group_summaries(rows, labels: Sequence, box_gt: np.ndarray, widths: np.ndarr
     if any(bg):
         groups = {"background": bg, **groups}
     return summarize_groups(rows, groups)
+
+
+def _method_summary(name, poses, names, q_gt, r_gt, box, gt) -> dict:
+    """One pose method's summary. Keypoints + PnP finds no pose on some images by
+    design (too few confident keypoints): its row is over the images where it found
+    one, with ``n_found`` of ``n_images`` (every other method's pose statistics are
+    None when any pose is missing, see :func:`summarize`)."""
+    from satpose.metrics import per_image_table, summarize
+
+    q, r = np.concatenate([p[0] for p in poses]), np.concatenate([p[1] for p in poses])
+    found = np.isfinite(q).all(1) & np.isfinite(r).all(1)
+    if name != "keypoints" or found.all() or not found.any():
+        return summarize(per_image_table(names, q, r, q_gt, r_gt, box, gt))
+    kept = [n for n, f in zip(names, found, strict=True) if f]
+    s = summarize(
+        per_image_table(kept, q[found], r[found], q_gt[found], r_gt[found], box[found], gt[found])
+    )
+    return s | {"n_found": int(found.sum()), "n_images": int(len(found))}

@@ -77,7 +77,13 @@ def method_entries(
     methods = summary.get("methods") or {}
     if not methods:
         return [(method, summary)]
-    return [(f"{method} {METHOD_NAMES.get(k, k)}", s) for k, s in methods.items()]
+    rows = []
+    for k, s in methods.items():
+        name = f"{method} {METHOD_NAMES.get(k, k)}"
+        if "n_found" in s:  # keypoints + PnP over the images where it found a pose
+            name += f" ({s['n_found']} of {s['n_images']} images)"
+        rows.append((name, s))
+    return rows
 
 
 def format_table2(

@@ -137,3 +137,33 @@ def test_one_evaluator_for_training_networks_and_pipelines(trained):
     gt = np.stack([lb.extra["bbox"] for lb in labels])
     assert summ["mean_iou_coarse"] == pytest.approx(float(np.mean(bbox_iou(res["box_coarse"], gt))))
     assert summ["mean_ms_per_image"] > 0
+
+
+def test_keypoint_method_row_is_over_the_images_with_a_pose():
+    import numpy as np
+
+    from satpose.evaluation.evaluator import _method_summary
+    from satpose.geometry import quat_from_axis_angle
+    from satpose.metrics.table2 import method_entries
+
+    n = 4
+    q_gt = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
+    r_gt = np.tile([0.0, 0.0, 10.0], (n, 1))
+    # errors of 2, 4, 6 deg about x, and no pose on the last image
+    q = np.stack([quat_from_axis_angle(np.array([1.0, 0, 0]), np.radians(d)) for d in (2, 4, 6, 0)])
+    r = r_gt.copy()
+    q[3], r[3] = np.nan, np.nan
+    box = np.tile([10.0, 10.0, 50.0, 50.0], (n, 1))
+    names = [f"img{i}.jpg" for i in range(n)]
+    poses = [(q[:2], r[:2]), (q[2:], r[2:])]  # two chunks, as the evaluator collects them
+    kp = _method_summary("keypoints", poses, names, q_gt, r_gt, box, box)
+    assert (kp["n_found"], kp["n_images"]) == (3, 4)
+    assert abs(kp["table2"]["median_rot_deg"] - 4.0) < 1e-6
+    # any other method with a missing pose has no pose statistics (a broken model)
+    tr = _method_summary("transformer", poses, names, q_gt, r_gt, box, box)
+    assert tr["table2"]["median_rot_deg"] is None and "n_found" not in tr
+    rows = method_entries({"methods": {"transformer": tr, "keypoints": kp}})
+    assert [name for name, _ in rows] == [
+        "satpose dual transformer",
+        "satpose keypoints + PnP (3 of 4 images)",
+    ]
