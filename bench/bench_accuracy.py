@@ -74,6 +74,8 @@ def method_rows(summary: dict) -> dict[str, dict]:
             "mean_iou": t2["mean_iou"],
             "median_iou": t2["median_iou"],
         }
+        if "n_found" in s:  # keypoints + PnP: over the images where it found a pose
+            out[name]["n_found"] = f"{s['n_found']}/{s['n_images']}"
     return out
 
 
@@ -90,9 +92,10 @@ def print_table(title: str, rows: dict[str, dict]) -> None:
     for name, r in rows.items():
         iou = f"{fmt(r['mean_iou'], digits=3)}/{fmt(r['median_iou'], digits=3)}"
         flips = fmt(r["share_rot_over_90"], pct=True, digits=1)
+        found = f"  (on {r['n_found']} images with a PnP pose)" if "n_found" in r else ""
         print(
             f"{METHOD_LABELS.get(name, name):<26} {fmt(r['median_rot_deg']):>7} deg "
-            f"{fmt(r['median_t_rel'], pct=True):>13} {flips:>9} {iou:>14}"
+            f"{fmt(r['median_t_rel'], pct=True):>13} {flips:>9} {iou:>14}{found}"
         )
 
 
