@@ -34,6 +34,8 @@ def _metric_lines(metrics: dict) -> dict[str, str]:
         out[f"{name}: median rotation error (deg)"] = str(s["table2"].get("median_rot_deg"))
         out[f"{name}: median relative translation error"] = str(s.get("median_t_rel"))
         out[f"{name}: share of rotation errors over 90 deg"] = str(s.get("share_rot_over_90"))
+        if "n_found" in s:  # keypoints + PnP: its numbers are over these images
+            out[f"{name}: images with a PnP pose"] = f"{s['n_found']} of {s['n_images']}"
     return out
 
 
