@@ -38,10 +38,11 @@ import numpy as np
 
 from satpose.training.crops import ShardPool, augment_crop, load_val, render_shards, score
 
-#: what each phase trains: the pose network's heads, and which of its modules
+#: each phase: the pose network's heads, and the head it trains on the frozen rest
+#: (None: the whole network)
 PHASES = {
     "keypoints": (["keypoints"], None),
-    "transformer": (["transformer", "keypoints"], ("translation.", "orientation.")),
+    "transformer": (["transformer", "keypoints"], "transformer"),
 }
 
 
@@ -69,22 +70,17 @@ def _append_row(path: Path, row: dict) -> None:
     atomic_write_text(path, text.getvalue())
 
 
-def _write_run(run: Path, net, cfg, val: dict, row: dict, best: bool) -> None:
-    """The run folder's records; the network as ``pose.safetensors`` when ``best``."""
+def _write_records(run: Path, cfg, camera: np.ndarray) -> None:
+    """The run folder's ``config.yaml`` and ``dataset.json`` (the crops' camera)."""
     import json
 
     from satpose.fileio import atomic_write_text
-    from satpose.model.weights import save_weights
 
-    fx, fy, cx, cy, w, h = (float(v) for v in val["camera"])
-    camera = {"fx": fx, "fy": fy, "cx": cx, "cy": cy, "width": int(w), "height": int(h)}
-    record = {"path": "rendered crops", "layout": "speed", "camera": camera | {"dist": [0.0] * 5}}
+    fx, fy, cx, cy, w, h = (float(v) for v in camera)
+    cam = {"fx": fx, "fy": fy, "cx": cx, "cy": cy, "width": int(w), "height": int(h)}
+    record = {"path": "rendered crops", "layout": "speed", "camera": cam | {"dist": [0.0] * 5}}
     atomic_write_text(run / "dataset.json", json.dumps(record, indent=2) + "\n")
     atomic_write_text(run / "config.yaml", cfg.to_yaml())
-    if best:
-        config = cfg.model.pose.model_dump(mode="json")
-        save_weights(run / "pose.safetensors", net.state_dict(), kind="pose", config=config)
-    _append_row(run / "history.csv", row)
 
 
 def _network(phase: str, cfg, init: Path | None):
@@ -96,24 +92,25 @@ def _network(phase: str, cfg, init: Path | None):
     from satpose.model.weights import load_state_dict_checked, load_weights
 
     net = create_pose_net(cfg.model.pose).to(memory_format=torch.channels_last)
-    trained = PHASES[phase][1]
-    if trained is None:
+    head = PHASES[phase][1]
+    if head is None:
         return net, list(net.parameters()), net.train
     if init is None:
         raise ValueError(f"phase {phase!r} starts from a keypoint run: give init")
     path = Path(init) / "pose.safetensors"
     heads = tuple(m for mods in net.HEAD_MODULES.values() for m in mods)
     load_state_dict_checked(net, load_weights(path, kind="pose")[0], path, optional=heads)
-    params = []
-    for name, p in net.named_parameters():
-        p.requires_grad_(name.startswith(trained))
-        if p.requires_grad:
-            params.append(p)
+    trained = [getattr(net, m) for m in net.HEAD_MODULES[head]]
+    net.requires_grad_(False)
+    for m in trained:
+        m.requires_grad_(True)
 
     def train_mode() -> None:
         net.eval()
-        for name in ("translation", "orientation"):
-            getattr(net, name).train()
+        for m in trained:
+            m.train()
+
+    params = [p for m in trained for p in m.parameters()]
 
     return net, params, train_mode
 
@@ -136,7 +133,8 @@ def _loss(phase: str, net, pool: ShardPool, idx: np.ndarray, rng, cfg):
     if geometric:
         kp, s = torch.from_numpy(np.stack(kb)), x.shape[-1]
         valid = ((kp >= 0) & (kp <= s - 1)).all(-1)
-        l1, js = keypoint_loss(out["heatmaps"], kp, valid, net.heatmap_stride, 4.0)
+        sigma = cfg.model.pose.keypoints.sigma
+        l1, js = keypoint_loss(out["heatmaps"], kp, valid, net.heatmap_stride, sigma)
         return l1 / (s / 2) + js, l1.item()
     fx, fy, cx, cy, w, h = pool.camera
     s = x.shape[-1]
@@ -167,6 +165,8 @@ def train(
     of this call; the cosine ends at ``steps``. Returns the last validation row."""
     import torch
 
+    from satpose.model.weights import save_weights
+
     run = Path(run)
     run.mkdir(parents=True, exist_ok=True)
     cfg = _config(phase)
@@ -180,12 +180,13 @@ def train(
     sched = torch.optim.lr_scheduler.LambdaLR(opt, factor)
     step, best, last, elapsed0 = 0, math.inf, None, 0.0
     if (run / "last.pt").is_file():
-        st = torch.load(run / "last.pt", weights_only=False)
+        st = torch.load(run / "last.pt", weights_only=True)  # tensors and numbers only
         net.load_state_dict(st["net"])
         opt.load_state_dict(st["opt"])
         sched.load_state_dict(st["sched"])
         step, best, elapsed0 = st["step"], st["best"], st["seconds"]
     pool, val = ShardPool(crops), load_val(val_dir)
+    _write_records(run, cfg, val["camera"])
     key = "val_kp_median_px" if phase == "keypoints" else "val_transformer_median_t_rel"
     t0, losses = time.monotonic(), []
     while step < steps and (minutes is None or time.monotonic() - t0 < 60 * minutes):
@@ -207,8 +208,11 @@ def train(
             last |= {"train_loss": float(np.mean(losses)), **score(net, val)}
             last |= {"lr": opt.param_groups[0]["lr"], "time_s": round(seconds, 1)}
             losses = []
-            is_best, best = last[key] < best, min(best, last[key])
-            _write_run(run, net, cfg, val, last, is_best)
+            if last[key] < best:
+                best = last[key]
+                config = cfg.model.pose.model_dump(mode="json")
+                save_weights(run / "pose.safetensors", net.state_dict(), kind="pose", config=config)
+            _append_row(run / "history.csv", last)
             state = {"net": net.state_dict(), "opt": opt.state_dict(), "sched": sched.state_dict()}
             torch.save(state | {"step": step, "best": best, "seconds": seconds}, run / "tmp.pt")
             os.replace(run / "tmp.pt", run / "last.pt")

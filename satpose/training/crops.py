@@ -103,12 +103,14 @@ def augment_crop(
 
     s = img.shape[0]
     c = (s - 1) / 2.0
+    # drawn in either case, so that the photometric draws after them do not depend on it
     m = cv2.getRotationMatrix2D((c, c), rng.uniform(-180, 180), np.exp(rng.uniform(-0.1, 0.1)))
     m[:, 2] += rng.uniform(-0.06, 0.06, 2) * s
-    if not geometric:
+    if geometric:
+        img = cv2.warpAffine(img, m, (s, s), flags=cv2.INTER_LINEAR, borderValue=0)
+    else:
         m = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
-    x = cv2.warpAffine(img, m, (s, s), flags=cv2.INTER_LINEAR, borderValue=0)
-    x = x.astype(np.float32) / 255.0
+    x = img.astype(np.float32) / 255.0
     if rng.random() < 0.8:
         g, a, b = np.exp(rng.normal(0, 0.25)), np.exp(rng.normal(0, 0.25)), rng.normal(0, 0.04)
         x = np.clip(a * np.power(x, g) + b, 0, 1)
@@ -148,14 +150,12 @@ class ShardPool:
 
 def load_val(folder: Path) -> dict:
     """All crops of ``folder``'s shards, with their records, as one dict of arrays."""
-    parts = [np.load(p) for p in sorted(Path(folder).glob("shard_*.npz"))]
-    if not parts:
+    pool = ShardPool(folder)
+    if not len(pool):
         from satpose.errors import SatposeError
 
         raise SatposeError(f"{folder}: no shard_*.npz (render them first)")
-    d = {k: np.concatenate([p[k] for p in parts]) for k in ("images", "kp", "q", "r", "crop")}
-    d["camera"] = parts[0]["camera"]
-    return d
+    return {k: getattr(pool, k) for k in ("images", "kp", "q", "r", "crop", "camera")}
 
 
 def score(net, val: dict, batch: int = 100, settings=None) -> dict:
