@@ -28,6 +28,7 @@ from satpose.errors import SatposeError
 from satpose.geometry import Camera
 from satpose.geometry.crop import CropTransform, apply_crop, crop_window, detector_input
 from satpose.inference.decode import decode_outputs
+from satpose.inference.tta import detect_flipped, pose_rotated
 
 #: ``decode(outputs, crops, cameras) -> {"q": (N, 4), "r": (N, 3), ...}``: the pose of
 #: each image and whatever else the decoding reports (method, keypoints, ...).
@@ -38,7 +39,9 @@ Decoder = Callable[[Mapping[str, np.ndarray], Sequence[CropTransform], Sequence[
 class PipelineSettings:
     """What the pipeline needs besides the networks: input sizes ``(height, width)``,
     the detector's refinement passes and the crop scale (a run's config or an export's
-    JSON)."""
+    JSON), and the test-time augmentation (:mod:`satpose.inference.tta`): the
+    detector's inputs also mirrored (``detector_flips``), the pose network's crops
+    also turned by ``pose_turns`` quarter-turns (1: none)."""
 
     detector_input: tuple[int, int]
     pose_input: tuple[int, int]
@@ -46,6 +49,8 @@ class PipelineSettings:
     refine_passes: int = 0
     refine_scale: float = 2.0
     min_confidence: float = 0.25
+    detector_flips: bool = False
+    pose_turns: int = 1
 
     @property
     def det_wh(self) -> tuple[int, int]:
@@ -66,12 +71,15 @@ class PipelineSettings:
             int(d.refine_passes),
             float(d.refine_scale),
             float(d.min_confidence),
+            bool(d.tta_flips),
+            int(cfg.model.pose.keypoints.tta_turns),
         )
 
     @classmethod
     def from_export(cls, d: Mapping) -> PipelineSettings:
-        """From the fields of ``satpose_export.json`` (refinement absent in older
-        exports: no passes; their detectors give no confidence)."""
+        """From the fields of ``satpose_export.json`` (refinement and test-time
+        augmentation absent in older exports: none; their detectors give no
+        confidence)."""
         return cls(
             tuple(int(v) for v in d["detector"]["input_size"]),
             tuple(int(v) for v in d["pose"]["input_size"]),
@@ -79,6 +87,8 @@ class PipelineSettings:
             int(d["detector"].get("refine_passes", 0)),
             float(d["detector"].get("refine_scale", 2.0)),
             float(d["detector"].get("min_confidence", 0.25)),
+            bool(d["detector"].get("tta_flips", False)),
+            int(d["pose"].get("tta_turns", 1)),
         )
 
 
@@ -127,11 +137,14 @@ class Detections:
 
 
 def _run_detector(
-    run_detector: Callable[[np.ndarray], np.ndarray], x: np.ndarray
+    run_detector: Callable[[np.ndarray], np.ndarray], x: np.ndarray, flips: bool = False
 ) -> tuple[np.ndarray, np.ndarray]:
     """Normalised boxes ``(B, 4)`` and confidences ``(B,)`` (NaN when the detector
-    gives none) of a batch ``(B, h, w)``."""
-    out = np.asarray(run_detector(x[:, None].astype(np.float32)), dtype=np.float64)
+    gives none) of a batch ``(B, h, w)``; with ``flips``, merged over its mirror copies
+    (:func:`~satpose.inference.tta.detect_flipped`)."""
+    x = x[:, None].astype(np.float32)
+    out = detect_flipped(run_detector, x) if flips else run_detector(x)
+    out = np.asarray(out, dtype=np.float64)
     if out.ndim != 2 or out.shape[0] != len(x) or out.shape[1] not in (4, 5):
         raise SatposeError(f"detector output of shape {out.shape}: expected (B, 4) or (B, 5)")
     conf = out[:, 4] if out.shape[1] == 5 else np.full(len(out), np.nan)
@@ -156,17 +169,19 @@ def detect(
     Pass 0 sees the whole image area-resized to the detector input; each refinement
     pass sees the full-resolution window :func:`refine_window` about the previous
     box, and its box is mapped back with :func:`window_box_to_full` and clipped to the
-    image. See :class:`Detections` for the confidence and the flags.
+    image; every pass also on the mirrored inputs with ``settings.detector_flips``.
+    See :class:`Detections` for the confidence and the flags.
     """
     det_in = np.stack([detector_input(im, settings.detector_input) for im in imgs])
-    nbox, conf = _run_detector(run_detector, det_in)
+    flips = settings.detector_flips
+    nbox, conf = _run_detector(run_detector, det_in, flips)
     size = np.array([[im.shape[1], im.shape[0]] * 2 for im in imgs], dtype=np.float64)
     boxes, ok = _usable(nbox * size - 0.5, size)
     coarse = boxes.copy()
     for _ in range(int(settings.refine_passes)):
         wins = [refine_window(b, settings.det_wh, settings.refine_scale) for b in boxes]
         x = np.stack([apply_crop(im, c) for im, c in zip(imgs, wins, strict=True)])
-        nbox, c = _run_detector(run_detector, x)
+        nbox, c = _run_detector(run_detector, x, flips)
         conf = np.fmin(conf, c)
         full = np.stack([window_box_to_full(b, w) for b, w in zip(nbox, wins, strict=True)])
         boxes, ok_pass = _usable(np.clip(full, -0.5, size - 0.5), size)
@@ -237,7 +252,7 @@ class Pipeline:
         t1 = time.perf_counter()
         crops = [crop_window(b, s.crop_wh, scale=s.crop_scale) for b in boxes]
         x = np.stack([apply_crop(im, c) for im, c in zip(fimgs, crops, strict=True)])
-        outputs = self.backend.pose(x[:, None].astype(np.float32))
+        outputs = pose_rotated(self.backend.pose, x[:, None].astype(np.float32), s.pose_turns)
         cams = [camera_for(camera, im.shape[1], im.shape[0]) for im in imgs]
         decoded = self.decode(outputs, crops, cams)
         t2 = time.perf_counter()

@@ -15,13 +15,16 @@ class KeypointHeadConfig(BaseModel):
     """The keypoint head (:mod:`satpose.model.keypoint_head`) on the pose network's
     backbone: ``levels`` are the backbone levels it fuses (finest first; its heatmaps
     have the finest one's stride), ``sigma`` the std of the Gaussian it is trained
-    to put about each keypoint, in crop pixels."""
+    to put about each keypoint, in crop pixels. At inference, ``tta_turns`` 2 or 4
+    also runs each crop turned by half- or quarter-turns and averages the heatmaps
+    turned back (:mod:`satpose.inference.tta`; 4 needs a square crop)."""
 
     model_config = ConfigDict(extra="forbid")
 
     levels: tuple[int, ...] = (1, 2, 3, 4)
     channels: int = Field(64, ge=8)
     sigma: float = Field(4.0, gt=0.0)
+    tta_turns: Literal[1, 2, 4] = 1
 
     @model_validator(mode="after")
     def _check(self) -> KeypointHeadConfig:
@@ -75,6 +78,8 @@ class PoseNetConfig(BaseModel):
             raise ValueError(f"d_model {self.d_model} is not divisible by nhead {self.nhead}")
         if min(self.input_size) < 32:
             raise ValueError("input_size must be at least 32 x 32")
+        if self.keypoints.tta_turns == 4 and self.input_size[0] != self.input_size[1]:
+            raise ValueError("keypoints.tta_turns 4 (quarter-turns) needs a square input_size")
         return self
 
 
@@ -102,6 +107,8 @@ class DetectorConfig(BaseModel):
     A detection whose confidence (the ``edge_detector``'s: the probability mass of
     each edge's distribution near its expected position, the least of the four) is
     below ``min_confidence`` is flagged (no spacecraft found, or an unreadable output).
+    With ``tta_flips`` every pass also runs on its input mirrored left-right and
+    top-bottom, and the boxes are averaged (:mod:`satpose.inference.tta`).
     """
 
     model_config = ConfigDict(extra="forbid")
@@ -118,6 +125,7 @@ class DetectorConfig(BaseModel):
     refine_train_fraction: float = Field(0.0, ge=0.0, le=1.0)
     refine_train_fill: tuple[float, float] = (0.2, 0.7)
     min_confidence: float = Field(0.25, ge=0.0, le=1.0)
+    tta_flips: bool = False
     input_gamma: float = Field(1.0, gt=0.0, le=1.0)
     mask_head: bool = False
 

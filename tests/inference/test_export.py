@@ -224,19 +224,21 @@ print("NO_TORCH_OK")
 
 
 def test_keypoint_head_exports_and_decodes_the_same(tmp_path):
-    """Both heads exported: ONNX Runtime's heatmaps give the PyTorch keypoints, and the
-    JSON lists both heads' outputs. (PnP poses are compared on trained networks by
+    """Both heads exported, with test-time augmentation: ONNX Runtime's heatmaps give
+    the PyTorch keypoints, and the JSON lists both heads' outputs. (PnP poses are compared on trained networks by
     bench/bench_onnx.py: RANSAC on an untrained network's random keypoints is chaotic.)"""
     from satpose.inference.export import export_run
 
     heads = {"model.pose.heads": ["transformer", "keypoints"], "model.pose.input_size": [64, 64]}
-    run = make_untrained_run(tmp_path / "run", **heads)
+    tta = {"model.detector.tta_flips": True, "model.pose.keypoints.tta_turns": 4}
+    run = make_untrained_run(tmp_path / "run", **heads, **tta)
     res = export_run(run, tmp_path / "onnx", exporter="torchscript")
     assert res.max_abs_diff < 1e-4
     info = OB.ExportInfo.read(tmp_path / "onnx")
     meta = json.loads((tmp_path / "onnx" / OB.EXPORT_FILE).read_text())
     assert list(meta["pose"]["outputs"]) == ["t", "q", "heatmaps"]
     assert info.settings.pose_input == (64, 64)
+    assert info.settings.detector_flips and info.settings.pose_turns == 4
     imgs = make_images(6)
     ref = Predictor.from_run(run).infer(imgs)
     got = Predictor.from_export(tmp_path / "onnx", threads=1).infer(imgs)

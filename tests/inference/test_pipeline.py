@@ -66,20 +66,26 @@ def test_settings_from_config_and_export_agree(tiny_config):
             "model.detector.refine_passes": 1,
             "model.detector.refine_scale": 2.0,
             "model.detector.min_confidence": 0.25,
+            "model.detector.tta_flips": True,
+            "model.pose.keypoints.tta_turns": 2,
             "data.crop_scale": 1.3,
         }
     )
     s = PipelineSettings.from_config(cfg)
     export = {
-        "detector": {"input_size": [48, 80], "refine_passes": 1, "refine_scale": 2.0},
-        "pose": {"input_size": [48, 48]},
+        "detector": {
+            "input_size": [48, 80], "refine_passes": 1, "refine_scale": 2.0, "tta_flips": True
+        },
+        "pose": {"input_size": [48, 48], "tta_turns": 2},
         "crop_scale": 1.3,
-    }
+    }  # fmt: skip
     assert PipelineSettings.from_export(export) == s
+    assert s.detector_flips and s.pose_turns == 2
     assert s.det_wh == (80, 48) and s.crop_wh == (48, 48)
     # exports that predate refinement: no passes
-    old = {**export, "detector": {"input_size": [48, 80]}}
-    assert PipelineSettings.from_export(old).refine_passes == 0
+    old = {**export, "detector": {"input_size": [48, 80]}, "pose": {"input_size": [48, 48]}}
+    s_old = PipelineSettings.from_export(old)
+    assert s_old.refine_passes == 0 and not s_old.detector_flips and s_old.pose_turns == 1
 
 
 def test_stages_see_the_inputs_they_should():

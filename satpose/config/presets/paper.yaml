@@ -27,6 +27,7 @@ model:
       levels: [1, 2, 3, 4]
       channels: 96
       sigma: 6.0
+      tta_turns: 4  # test-time quarter-turns of each crop (docs/model.md)
     level_t: 3
     level_r: 4
     d_model: 256
@@ -44,6 +45,7 @@ model:
     channels: 64
     refine_passes: 1  # a second pass on a full-resolution window about the first box
     refine_train_fraction: 0.5  # half the detector's inputs are such windows
+    tta_flips: true  # every pass also on its mirrored inputs (docs/model.md)
 optim:
   lr: 5.0e-4
   weight_decay: 1.0e-2

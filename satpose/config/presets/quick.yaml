@@ -30,6 +30,10 @@ model:
       levels: [1, 2, 3, 4]  # strides 4 to 32, fused down to stride 4 (32 x 32 heatmaps)
       channels: 64
       sigma: 4.0
+      # at inference each crop also turned by quarter-turns, the heatmaps averaged:
+      # on the shipped model 6.35 -> 4.59 deg median rotation error; with tta_flips
+      # the whole pipeline takes about twice the CPU time (docs/model.md)
+      tta_turns: 4
     level_t: 3
     level_r: 4
     d_model: 64
@@ -62,6 +66,9 @@ model:
     # flagged below: 92 % of images without a spacecraft, 9.5 % of test images after
     # the 15 minutes (bench/bench_detector.py)
     min_confidence: 0.1
+    # at inference every pass also on its input mirrored left-right and top-bottom,
+    # the boxes averaged: on the shipped model mean IoU 0.852 -> 0.868
+    tta_flips: true
 loss:
   mask_weight: 3.0  # the detector's mask head: 3x its loss learnt faster than 1x
 optim:

@@ -34,6 +34,7 @@ model:
       - 4
       channels: 64
       sigma: 4.0
+      tta_turns: 4
     backbone: mobilenetv3_small_100
     in_chans: 1
     input_size:
@@ -73,6 +74,7 @@ model:
     - 0.45
     - 0.8
     min_confidence: 0.1
+    tta_flips: true
     input_gamma: 0.5
     mask_head: true
 optim:
