@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from satpose.cli.options import BatchSize, Device, Strict
+from satpose.cli.options import BatchSize, Device, Strict, Tta
 
 
 def command(
@@ -36,6 +36,7 @@ def command(
     device: Device = "cpu",
     batch_size: BatchSize = 16,
     strict: Strict = False,
+    tta: Tta = None,
 ) -> None:
     """Run detector + crop + pose on a split of DATA, print Table II with the SPEED 2019
     and SPEED+ scores (and IoU and errors by background and by object size), and
@@ -61,6 +62,7 @@ def command(
         device=device,
         batch_size=batch_size,
         strict=strict,
+        tta=tta,
     )
     for name, why in res.failed.items():
         typer.echo(f"failed: {name}: {why}", err=True)

@@ -11,3 +11,14 @@ BatchSize = Annotated[int, typer.Option(min=1, help="Images per batch.")]
 
 #: ``--strict``: the first unusable image ends the command (each says so in its help).
 Strict = Annotated[bool, typer.Option("--strict", help="Stop at the first unusable image.")]
+
+#: ``--tta/--no-tta``: test-time augmentation on or off (default: the model's settings).
+Tta = Annotated[
+    bool | None,
+    typer.Option(
+        "--tta/--no-tta",
+        help="Test-time augmentation (mirrored detector inputs, quarter-turned crops): "
+        "more accurate, about twice the time (default: as the model's config says).",
+        show_default=False,
+    ),
+]

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from satpose.cli.options import BatchSize, Device, Strict
+from satpose.cli.options import BatchSize, Device, Strict, Tta
 
 
 def command(
@@ -34,6 +34,7 @@ def command(
     device: Device = "cpu",
     batch_size: BatchSize = 16,
     strict: Strict = False,
+    tta: Tta = None,
 ) -> None:
     """Predict q (q_vbs2tango) and r (metres) for each image. OUT.csv has the Kelvins
     2019 layout (filename, q1..q4, r1..r3, no header); OUT.json adds boxes, timings
@@ -57,6 +58,7 @@ def command(
         device=device,
         batch_size=batch_size,
         strict=strict,
+        tta=tta,
     )
     for f in res.failed:
         typer.echo(f"failed: {f}", err=True)

@@ -16,7 +16,7 @@ summary over the other images. ``strict`` stops instead, listing the bad images.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -67,11 +67,13 @@ def evaluate_run(
     progress: bool = True,
     write: bool = True,
     strict: bool = False,
+    tta: bool | None = None,
 ) -> EvalResult:
     """Score run ``run`` (a run folder or a shipped model's name) on a split of dataset
     ``data``; writes ``per_image.csv`` and ``metrics.json`` under ``out`` (default
     ``RUN/eval/<split>/``, for a shipped model ``NAME-eval/<split>/``). Unusable images
-    are failures (see the module docstring); ``strict`` makes them a SatposeError."""
+    are failures (see the module docstring); ``strict`` makes them a SatposeError.
+    ``tta`` turns test-time augmentation on or off (None: the run's settings)."""
     from satpose.data.layout import Dataset
     from satpose.data.validate import check_images, describe_problems
     from satpose.inference.predict import train_matcher
@@ -96,6 +98,7 @@ def evaluate_run(
     failed = {path_of[p.file]: p.reason for p in problems}
     matcher = train_matcher(run) if hist_match else None  # before loading the networks
     pipe, _, _ = load_run(run, device)
+    pipe = replace(pipe, settings=pipe.settings.with_tta(tta))
     summary, rows = _score(
         pipe, labels, sp, ds.camera, matcher, failed, path_of, strict=strict, device=device,
         batch_size=batch_size, progress=progress, desc=f"evaluate {name}",

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -51,6 +51,16 @@ class PipelineSettings:
     min_confidence: float = 0.25
     detector_flips: bool = False
     pose_turns: int = 1
+
+    def with_tta(self, on: bool | None) -> PipelineSettings:
+        """These settings with test-time augmentation on (the detector's mirrors and
+        the crops' quarter-turns, half-turns for an oblong crop) or off; ``None``:
+        unchanged."""
+        if on is None:
+            return self
+        square = self.pose_input[0] == self.pose_input[1]
+        turns = (4 if square else 2) if on else 1
+        return replace(self, detector_flips=bool(on), pose_turns=turns)
 
     @property
     def det_wh(self) -> tuple[int, int]:

@@ -13,7 +13,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -143,17 +143,24 @@ class Predictor:
         camera: Camera | None = None,
         hist_match: bool = False,
         threads: int | None = None,
+        tta: bool | None = None,
     ) -> Predictor:
         """A run folder (PyTorch on ``device``) or an export folder (ONNX Runtime, no
-        torch import); ``hist_match`` loads the training histogram's matcher."""
+        torch import); ``hist_match`` loads the training histogram's matcher; ``tta``
+        turns test-time augmentation on or off (None: as the model's settings say,
+        :meth:`~satpose.inference.pipeline.PipelineSettings.with_tta`)."""
         from satpose.inference.onnx_backend import is_export
         from satpose.zoo import resolve_run
 
         path = resolve_run(path)
         matcher = train_matcher(path) if hist_match else None
         if is_export(path):
-            return cls.from_export(path, camera=camera, matcher=matcher, threads=threads)
-        return cls.from_run(path, device=device, camera=camera, matcher=matcher)
+            pred = cls.from_export(path, camera=camera, matcher=matcher, threads=threads)
+        else:
+            pred = cls.from_run(path, device=device, camera=camera, matcher=matcher)
+        pipe = pred.pipeline
+        pred.pipeline = replace(pipe, settings=pipe.settings.with_tta(tta))
+        return pred
 
     def infer(self, images: Sequence[np.ndarray]) -> dict[str, np.ndarray]:
         """One batch through the pipeline (see :meth:`Pipeline.infer`)."""
@@ -238,16 +245,16 @@ def predict_files(
     threads: int | None = None,
     progress: bool = True,
     strict: bool = False,
+    tta: bool | None = None,
 ) -> PredictRun:
     """``satpose predict MODEL IMAGES... --out OUT`` for a run or an export folder:
     writes OUT.csv (Kelvins 2019 layout) and OUT.json (boxes, timings, failed images).
 
     Unusable images are listed in ``failed`` and the rest predicted (``strict``: the
     first one is a SatposeError); when no image at all is usable, a SatposeError
-    lists them and nothing is written."""
-    pred = Predictor.load(
-        Path(model), device=device, camera=camera, hist_match=hist_match, threads=threads
-    )
+    lists them and nothing is written. ``tta``: see :meth:`Predictor.load`."""
+    kw = dict(camera=camera, hist_match=hist_match, threads=threads, tta=tta)
+    pred = Predictor.load(Path(model), device=device, **kw)
     paths = list_images(images)
     failed: list[Failure] | None = None if strict else []
     results = pred.predict_files(paths, batch_size=batch_size, progress=progress, failed=failed)

@@ -225,8 +225,9 @@ print("NO_TORCH_OK")
 
 def test_keypoint_head_exports_and_decodes_the_same(tmp_path):
     """Both heads exported, with test-time augmentation: ONNX Runtime's heatmaps give
-    the PyTorch keypoints, and the JSON lists both heads' outputs. (PnP poses are compared on trained networks by
-    bench/bench_onnx.py: RANSAC on an untrained network's random keypoints is chaotic.)"""
+    the PyTorch keypoints, and the JSON lists both heads' outputs. (PnP poses are
+    compared on trained networks by bench/bench_onnx.py: RANSAC on an untrained
+    network's random keypoints is chaotic.)"""
     from satpose.inference.export import export_run
 
     heads = {"model.pose.heads": ["transformer", "keypoints"], "model.pose.input_size": [64, 64]}

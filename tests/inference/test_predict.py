@@ -87,3 +87,25 @@ def test_predict_bad_inputs(trained, tmp_path):
         list_images([tmp_path / "empty"])
     with pytest.raises(SatposeError, match="no such run folder or shipped model"):
         Predictor.from_run(tmp_path / "norun")
+
+
+def test_tta_option_reaches_the_pipeline(trained, tmp_path):
+    """``--tta/--no-tta`` (``Predictor.load(tta=...)``) overrides the run's settings,
+    and the augmented pipeline gives other keypoint heatmaps (the turned crops')."""
+    import cv2
+
+    from satpose.cli import app
+    from satpose.inference.predict import Predictor
+
+    data, run = trained
+    on, off = Predictor.load(run, tta=True), Predictor.load(run, tta=False)
+    assert on.pipeline.settings.detector_flips and on.pipeline.settings.pose_turns == 4
+    assert not off.pipeline.settings.detector_flips and off.pipeline.settings.pose_turns == 1
+    img = cv2.imread(str(next((data / "images" / "test").iterdir())), cv2.IMREAD_GRAYSCALE)
+    (a,), (b,) = on.predict([img]), off.predict([img])
+    assert np.abs(a.keypoint_confidence - b.keypoint_confidence).max() > 1e-3
+    for flag in ("--tta", "--no-tta"):
+        out = tmp_path / flag.strip("-")
+        app(["predict", str(run), str(data / "images" / "test"), "--out", str(out), flag],
+            standalone_mode=False)  # fmt: skip
+        assert len((tmp_path / f"{flag.strip('-')}.csv").read_text().splitlines()) == 2

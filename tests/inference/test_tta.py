@@ -100,3 +100,16 @@ def test_config_refuses_quarter_turns_of_an_oblong_crop():
     with pytest.raises(ValidationError, match="square"):
         PoseNetConfig(input_size=(96, 128), heads=("keypoints",), keypoints=kp)
     assert PoseNetConfig(input_size=(96, 128), keypoints={"tta_turns": 2}).keypoints.tta_turns == 2
+
+
+def test_settings_with_tta_on_off_and_unchanged():
+    from satpose.inference.pipeline import PipelineSettings
+
+    square = PipelineSettings((80, 128), (48, 48), 1.25)
+    oblong = PipelineSettings((80, 128), (48, 64), 1.25, detector_flips=True, pose_turns=2)
+    assert square.with_tta(None) is square
+    on = square.with_tta(True)
+    assert on.detector_flips and on.pose_turns == 4 and on.crop_scale == 1.25
+    assert oblong.with_tta(True).pose_turns == 2  # quarter-turns need a square crop
+    off = oblong.with_tta(False)
+    assert not off.detector_flips and off.pose_turns == 1
