@@ -190,6 +190,7 @@ def export_run(
             "input_size": list(pose_size),
             "outputs": {k: OUTPUT_DOCS[k] for k in names},
             "tta_turns": settings.pose_turns,
+            "retry_crop_scales": list(settings.retry_crop_scales),
         },
         "crop_scale": settings.crop_scale,
         "pose_param": POSE_PARAM,

@@ -51,6 +51,7 @@ class PipelineSettings:
     min_confidence: float = 0.25
     detector_flips: bool = False
     pose_turns: int = 1
+    retry_crop_scales: tuple[float, ...] = ()
 
     def with_tta(self, on: bool | None) -> PipelineSettings:
         """These settings with test-time augmentation on (the detector's mirrors and
@@ -83,6 +84,7 @@ class PipelineSettings:
             float(d.min_confidence),
             bool(d.tta_flips),
             int(cfg.model.pose.keypoints.tta_turns),
+            tuple(float(v) for v in cfg.model.pose.keypoints.retry_crop_scales),
         )
 
     @classmethod
@@ -99,6 +101,7 @@ class PipelineSettings:
             float(d["detector"].get("min_confidence", 0.25)),
             bool(d["detector"].get("tta_flips", False)),
             int(d["pose"].get("tta_turns", 1)),
+            tuple(float(v) for v in d["pose"].get("retry_crop_scales", ())),
         )
 
 
@@ -260,11 +263,15 @@ class Pipeline:
         det = detect(self.backend.detect, fimgs, s)
         boxes = det.box
         t1 = time.perf_counter()
-        crops = [crop_window(b, s.crop_wh, scale=s.crop_scale) for b in boxes]
-        x = np.stack([apply_crop(im, c) for im, c in zip(fimgs, crops, strict=True)])
-        outputs = pose_rotated(self.backend.pose, x[:, None].astype(np.float32), s.pose_turns)
         cams = [camera_for(camera, im.shape[1], im.shape[0]) for im in imgs]
-        decoded = self.decode(outputs, crops, cams)
+        decoded = self._pose(fimgs, boxes, cams, s.crop_scale)
+        for scale in s.retry_crop_scales:
+            again = np.flatnonzero(~_pnp_found(decoded))
+            if not len(again):
+                break
+            sub_imgs, sub_cams = [fimgs[i] for i in again], [cams[i] for i in again]
+            new = self._pose(sub_imgs, boxes[again], sub_cams, scale)
+            decoded = _take_rows(decoded, new, again, _pnp_found(new))
         t2 = time.perf_counter()
         return {
             **decoded,
@@ -275,3 +282,36 @@ class Pipeline:
             "det_ms": np.full(n, 1e3 * (t1 - t0) / n),
             "pose_ms": np.full(n, 1e3 * (t2 - t1) / n),
         }
+
+    def _pose(self, fimgs, boxes: np.ndarray, cams, scale: float) -> dict:
+        """The decoded pose network outputs on crops ``scale`` times the boxes."""
+        s = self.settings
+        crops = [crop_window(b, s.crop_wh, scale=scale) for b in boxes]
+        x = np.stack([apply_crop(im, c) for im, c in zip(fimgs, crops, strict=True)])
+        outputs = pose_rotated(self.backend.pose, x[:, None].astype(np.float32), s.pose_turns)
+        return self.decode(outputs, crops, cams)
+
+
+def _pnp_found(decoded: Mapping) -> np.ndarray:
+    """Which images' reported pose is a PnP one (all True for a decoder without a
+    keypoint method: there is nothing to retry)."""
+    if "pnp_ok" not in decoded or "method" not in decoded:
+        return np.ones(len(decoded["q"]), dtype=bool)
+    return np.isin(np.asarray(decoded["method"]).astype(str), ("fused", "keypoints"))
+
+
+def _take_rows(decoded: dict, new: Mapping, rows: np.ndarray, ok: np.ndarray) -> dict:
+    """``decoded`` with its images ``rows[ok]`` replaced by ``new``'s rows ``ok`` (``new``
+    decoded on the images ``rows`` alone), in every per-image array and method pose."""
+
+    def put(a, b):
+        a = np.array(a, copy=True)
+        a[rows[ok]] = np.asarray(b)[ok]
+        return a
+
+    out = {k: put(v, new[k]) for k, v in decoded.items() if k != "poses"}
+    out["poses"] = {
+        m: tuple(put(a, b) for a, b in zip(qr, new["poses"][m], strict=True))
+        for m, qr in decoded["poses"].items()
+    }
+    return out

@@ -17,7 +17,9 @@ class KeypointHeadConfig(BaseModel):
     have the finest one's stride), ``sigma`` the std of the Gaussian it is trained
     to put about each keypoint, in crop pixels. At inference, ``tta_turns`` 2 or 4
     also runs each crop turned by half- or quarter-turns and averages the heatmaps
-    turned back (:mod:`satpose.inference.tta`; 4 needs a square crop)."""
+    turned back (:mod:`satpose.inference.tta`; 4 needs a square crop). An image on
+    which PnP finds no pose is cropped again at each of ``retry_crop_scales`` (times
+    the box, as ``data.crop_scale``) in turn, and the first PnP pose is kept."""
 
     model_config = ConfigDict(extra="forbid")
 
@@ -25,11 +27,14 @@ class KeypointHeadConfig(BaseModel):
     channels: int = Field(64, ge=8)
     sigma: float = Field(4.0, gt=0.0)
     tta_turns: Literal[1, 2, 4] = 1
+    retry_crop_scales: tuple[float, ...] = ()
 
     @model_validator(mode="after")
     def _check(self) -> KeypointHeadConfig:
         if not self.levels or list(self.levels) != sorted(set(self.levels)):
             raise ValueError("keypoint head levels must be increasing, e.g. [1, 2, 3, 4]")
+        if any(not 0.5 <= s <= 4.0 for s in self.retry_crop_scales):
+            raise ValueError("retry_crop_scales must lie in [0.5, 4] (times the box)")
         return self
 
 

@@ -68,6 +68,7 @@ def test_settings_from_config_and_export_agree(tiny_config):
             "model.detector.min_confidence": 0.25,
             "model.detector.tta_flips": True,
             "model.pose.keypoints.tta_turns": 2,
+            "model.pose.keypoints.retry_crop_scales": [1.1, 1.5],
             "data.crop_scale": 1.3,
         }
     )
@@ -76,16 +77,17 @@ def test_settings_from_config_and_export_agree(tiny_config):
         "detector": {
             "input_size": [48, 80], "refine_passes": 1, "refine_scale": 2.0, "tta_flips": True
         },
-        "pose": {"input_size": [48, 48], "tta_turns": 2},
+        "pose": {"input_size": [48, 48], "tta_turns": 2, "retry_crop_scales": [1.1, 1.5]},
         "crop_scale": 1.3,
     }  # fmt: skip
     assert PipelineSettings.from_export(export) == s
-    assert s.detector_flips and s.pose_turns == 2
+    assert s.detector_flips and s.pose_turns == 2 and s.retry_crop_scales == (1.1, 1.5)
     assert s.det_wh == (80, 48) and s.crop_wh == (48, 48)
     # exports that predate refinement: no passes
     old = {**export, "detector": {"input_size": [48, 80]}, "pose": {"input_size": [48, 48]}}
     s_old = PipelineSettings.from_export(old)
     assert s_old.refine_passes == 0 and not s_old.detector_flips and s_old.pose_turns == 1
+    assert s_old.retry_crop_scales == ()
 
 
 def test_stages_see_the_inputs_they_should():
@@ -164,3 +166,49 @@ def test_float_level_box_changes_stay_float_level(seed):
     assert np.abs(a["box"] - b["box"]).max() < 1e-3
     assert np.abs(a["q"] - b["q"]).max() < 1e-6
     np.testing.assert_allclose(a["r"], b["r"], rtol=1e-5, atol=1e-6)
+
+
+def test_images_without_a_pnp_pose_are_cropped_again():
+    """``retry_crop_scales``: only the images whose PnP failed are cropped again, at
+    each scale in turn, and every per-image output of the first PnP pose replaces
+    theirs (a stand-in decoder: PnP "finds" a pose when the window is wider than the
+    image's threshold; images are told apart by their crops' centres)."""
+    calls, centres = [], []
+    need = np.array([0.0, 0.0, 1e9])  # image 0 at once, image 1 (below) on a retry, 2 never
+
+    def decode(outputs, crops, cameras):
+        w = np.array([c.width for c in crops])
+        c = np.array([[c.x0 + c.width / 2, c.y0 + c.height / 2] for c in crops])
+        if not centres:
+            centres.extend(c)
+        ids = np.linalg.norm(c[:, None] - np.array(centres)[None], axis=-1).argmin(1)
+        calls.append(ids.tolist())
+        ok = w > need[ids]
+        q = np.tile([1.0, 0.0, 0.0, 0.0], (len(w), 1))
+        r = np.c_[w, ids, np.ones(len(w))]
+        return {
+            "q": q, "r": r, "method": np.where(ok, "fused", "transformer").astype(object),
+            "pnp_ok": ok, "reproj_px": np.where(ok, 1.0, np.nan),
+            "poses": {"fused": (q, r), "keypoints": (q, np.where(ok[:, None], r, np.nan))},
+        }  # fmt: skip
+
+    imgs = scene(3)
+    pipe = Pipeline(Backend(centroid_detector, moment_pose), SETTINGS, decode=decode)
+
+    def run(scales):
+        calls.clear()
+        return replace(pipe, settings=replace(SETTINGS, retry_crop_scales=scales)).infer(imgs, CAM)
+
+    width = run(())["r"][:, 0]
+    need[1] = 1.4 * width[1]  # found in a crop 1.6x as wide (scale 2.0), not 1.2x (1.5)
+    base = run(())
+    assert calls == [[0, 1, 2]] and list(base["method"]) == ["fused"] + ["transformer"] * 2
+    got = run((1.5, 2.0))
+    assert calls == [[0, 1, 2], [1, 2], [1, 2]]  # 1 found at 2.0; 2 tried at both
+    assert list(got["method"]) == ["fused", "fused", "transformer"]
+    assert got["pnp_ok"].tolist() == [True, True, False]
+    assert got["reproj_px"][1] == 1.0 and np.isnan(got["reproj_px"][2])
+    np.testing.assert_allclose(got["r"][1], [width[1] * 2.0 / 1.25, 1, 1])
+    np.testing.assert_allclose(got["poses"]["keypoints"][1][1], got["r"][1])
+    np.testing.assert_array_equal(got["r"][[0, 2]], base["r"][[0, 2]])
+    assert np.isnan(got["poses"]["keypoints"][1][2]).all()

@@ -34,6 +34,9 @@ model:
       # on the shipped model 6.35 -> 4.59 deg median rotation error; with tta_flips
       # the whole pipeline takes about twice the CPU time (docs/model.md)
       tta_turns: 4
+      # an image on which PnP finds no pose is cropped again at 1.1x the box: on 300
+      # images of seed 5151 PnP then found a pose on 259 against 240, 4.57 -> 4.16 deg
+      retry_crop_scales: [1.1]
     level_t: 3
     level_r: 4
     d_model: 64

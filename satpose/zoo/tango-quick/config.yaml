@@ -35,6 +35,8 @@ model:
       channels: 64
       sigma: 4.0
       tta_turns: 4
+      retry_crop_scales:
+      - 1.1
     backbone: mobilenetv3_small_100
     in_chans: 1
     input_size:
