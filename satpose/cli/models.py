@@ -7,6 +7,19 @@ import json
 import typer
 
 
+def _test_time(cfg) -> str:
+    """The inference aids of a config in words (docs/model.md)."""
+    kp = cfg.model.pose.keypoints
+    parts = ["detector inputs also mirrored"] if cfg.model.detector.tta_flips else []
+    if "keypoints" in cfg.model.pose.heads:
+        if kp.tta_turns > 1:
+            parts.append(f"crops in {kp.tta_turns} turns")
+        if kp.retry_crop_scales:
+            scales = ", ".join(f"{s:g}x" for s in kp.retry_crop_scales)
+            parts.append(f"a second crop at {scales} the box where PnP finds no pose")
+    return "; ".join(parts) or "none"
+
+
 def _describe(m) -> list[str]:
     from satpose.config import load_config
 
@@ -19,6 +32,7 @@ def _describe(m) -> list[str]:
         f"{det.refine_passes} refinement pass(es)",
         f"  pose: {pose.backbone}, heads {'+'.join(pose.heads)}, crop "
         f"{pose.input_size[1]}x{pose.input_size[0]}",
+        f"  test-time: {_test_time(cfg)} (--no-tta turns the augmentation off)",
     ]
     if card.get("data"):
         lines.append(f"  trained on: {card['data']}")

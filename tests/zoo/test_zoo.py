@@ -86,6 +86,10 @@ def test_shipped_model_predicts_lists_and_fine_tunes(
     runner = CliRunner()
     res = runner.invoke(app, ["models"])
     assert res.exit_code == 0 and "tango-test: a test model" in res.output
+    # the quick preset's test-time aids, in words
+    assert "test-time: detector inputs also mirrored; crops in 4 turns; a second crop at 1.1x" in (
+        res.output
+    )
     res = runner.invoke(app, ["predict", "tango-test", str(data / "images" / "test"), "--out", "p"])
     assert res.exit_code == 0, res.output
     assert len((tmp_path / "p.csv").read_text().splitlines()) == 2
