@@ -120,8 +120,12 @@ def without_spacecraft(test_root: Path, n: int, seed: int = 0) -> list[np.ndarra
     return out
 
 
-def score_table(summary: dict, coarse: float | None) -> list[tuple[str, str, ...]]:
-    """The issue's table: measured value, target from random weights, shipped target."""
+def score_table(
+    summary: dict, coarse: float | None, *, shipped_model: bool = False
+) -> list[tuple[str, str, ...]]:
+    """The issue's table: measured value, target from random weights, shipped target,
+    and whether the target of the column that applies is met (``shipped_model``: a
+    model scored without training, against the shipped column)."""
     from satpose.metrics import format_number
 
     t2 = summary["table2"]
@@ -135,7 +139,8 @@ def score_table(summary: dict, coarse: float | None) -> list[tuple[str, str, ...
     rows = []
     for key, label, scratch, shipped, kind in TARGETS:
         v = got[key]
-        met = v is not None and (v >= scratch if kind == "min" else v <= scratch)
+        goal = shipped if shipped_model else scratch
+        met = v is not None and (v >= goal if kind == "min" else v <= goal)
         sign = ">=" if kind == "min" else "<="
         rows.append((label, format_number(v, 4), f"{sign} {scratch}", f"{sign} {shipped}",
                      "met" if met else "not met"))  # fmt: skip
@@ -246,7 +251,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"\ndetector on {s['n']} test images (seed {args.test_seed}), best model:")
     print_table(
         ("metric", "measured", "target (budget)", "target (shipped)", ""),
-        score_table(s, s.get("mean_iou_coarse")),
+        score_table(s, s.get("mean_iou_coarse"), shipped_model=args.model is not None),
     )
     print(f"\nby background and by object size:\n{format_groups(s)}")
     blanks = without_spacecraft(test_root, args.blank)
