@@ -93,7 +93,7 @@ def test_shipped_model_predicts_lists_and_fine_tunes(
     res = runner.invoke(app, ["predict", "tango-test", str(data / "images" / "test"), "--out", "p"])
     assert res.exit_code == 0, res.output
     assert len((tmp_path / "p.csv").read_text().splitlines()) == 2
-    res = runner.invoke(app, ["evaluate", "tango-test", str(data), "--split", "train"])
+    res = runner.invoke(app, ["evaluate", "tango-test", str(data), "--split", "train", "--no-tta"])
     assert res.exit_code == 0, res.output
     assert (tmp_path / "tango-test-eval" / "train" / "metrics.json").is_file()
     assert not (shipped / "eval").exists()  # nothing written into the model's folder
