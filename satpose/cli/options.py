@@ -18,7 +18,7 @@ Tta = Annotated[
     typer.Option(
         "--tta/--no-tta",
         help="Test-time augmentation (mirrored detector inputs, quarter-turned crops): "
-        "more accurate, about twice the time (default: as the model's config says).",
+        "more accurate, about 2.3 times the time (default: as the model's config says).",
         show_default=False,
     ),
 ]

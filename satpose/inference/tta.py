@@ -13,9 +13,9 @@ back is exact too (no resampling):
   one. Other outputs (the transformer's crop-relative ``t`` and ``q``) come from the
   unturned crop alone: a turned crop's allocentric pose is not its turned pose.
 
-Measured on the shipped quick model (docs/shipped_models.md): the mean IoU up by
-0.016, the keypoints found on more images and the median rotation error down by a
-quarter, for about twice the CPU time.
+Measured on the shipped quick model (docs/model.md): the mean IoU up by 0.016, the
+keypoints found on more images and the median rotation error down by a quarter, for
+about 2.3 times the time.
 """
 
 from __future__ import annotations

@@ -31,8 +31,8 @@ model:
       channels: 64
       sigma: 4.0
       # at inference each crop also turned by quarter-turns, the heatmaps averaged:
-      # on the shipped model 6.35 -> 4.59 deg median rotation error; with tta_flips
-      # the whole pipeline takes about twice the CPU time (docs/model.md)
+      # on the shipped model 6.35 -> 4.55 deg median rotation error; with tta_flips
+      # the whole pipeline takes about 2.3 times as long (docs/model.md)
       tta_turns: 4
       # an image on which PnP finds no pose is cropped again at 1.1x the box: on 300
       # images of seed 5151 PnP then found a pose on 259 against 240, 4.57 -> 4.16 deg
