@@ -145,6 +145,15 @@ def score_table(
         rows.append((label, format_number(v, 4), f"{sign} {scratch}", f"{sign} {shipped}",
                      "met" if met else "not met"))  # fmt: skip
     rows.append(("mean IoU, coarse pass alone", format_number(coarse, 4), "", "", ""))
+    pb = summary.get("pose_box")
+    if pb is not None:
+        # not the detector's: the keypoints projected under the PnP pose, the
+        # detector's box where PnP found none (model.pose.keypoints; docs/model.md)
+        for key, label in (("median_iou", "median"), ("mean_iou", "mean")):
+            rows.append((f"{label} IoU, box of the pose", format_number(pb[key], 4), "", "", ""))
+        rows.append(
+            ("IoU < 0.5, box of the pose", format_number(pb["share_iou_under_half"], 4), "", "", "")
+        )
     return rows
 
 

@@ -17,6 +17,8 @@ def _test_time(cfg) -> str:
         if kp.retry_crop_scales:
             scales = ", ".join(f"{s:g}x" for s in kp.retry_crop_scales)
             parts.append(f"a second crop at {scales} the box where PnP finds no pose")
+        if kp.recrop:
+            parts.append("a second crop about the pose's own box")
     return "; ".join(parts) or "none"
 
 

@@ -175,6 +175,15 @@ def _with_failures(
         with_box = [np.isfinite(r["iou"]) for r in rows], [np.isfinite(r["iou"]) for r in missing]
         m, k = sum(with_box[0]), sum(with_box[1])
         out["mean_iou_coarse"] = summary["mean_iou_coarse"] * m / (m + k)
+        if summary.get("pose_box") is not None:
+            # the same for the pose's boxes; their median is unknown from the
+            # readable images' statistics alone
+            pb = summary["pose_box"]
+            out["pose_box"] = pb | {
+                "mean_iou": pb["mean_iou"] * m / (m + k),
+                "median_iou": None,
+                "share_iou_under_half": (pb["share_iou_under_half"] * m + k) / (m + k),
+            }
     if "methods" in summary:
         # every method's pose is missing on a failed image, and its box is the shared
         # one: each method's summary over all images is the same as the pipeline's

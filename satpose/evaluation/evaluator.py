@@ -62,6 +62,7 @@ def evaluate_labels(
     Returns ``(summary, rows)``: :func:`satpose.metrics.summarize` of the
     :func:`satpose.metrics.per_image_table` rows, plus ``mean_iou_coarse`` (mean IoU
     of the detector's first, whole-image pass alone, None without boxes),
+    ``pose_box`` (:func:`pose_box_summary`),
     ``mean_ms_per_image`` (detector + pose wall time), ``n_flagged`` (images whose
     detection is flagged) and the summaries per background and per object size
     (:func:`group_summaries`).
@@ -74,7 +75,7 @@ def evaluate_labels(
     pipe, modules = _as_pipeline(model, cfg, device)
     bs = batch_size or (int(cfg.data.batch_size) if cfg is not None else 16)
     modes = [m.training for m in modules]
-    keys = ("q", "r", "box", "box_coarse", "det_ms", "pose_ms")
+    keys = ("q", "r", "box", "box_coarse", "box_pose", "det_ms", "pose_ms")
     parts: dict[str, list] = {k: [] for k in (*keys, "gt", "method", "width", "flagged")}
     per_method: dict[str, list] = {}
     try:
@@ -86,7 +87,7 @@ def evaluate_labels(
                 imgs = [read_gray(split.image_path(lb)) for lb in chunk]
                 res = pipe.infer(imgs, camera, matcher=matcher)
                 for k in keys:
-                    parts[k].append(res[k])
+                    parts[k].append(res.get(k, np.full((len(chunk), 4), np.nan)))
                 parts["method"].append(np.asarray(res.get("method", ["pose"] * len(chunk))))
                 for name, pose in res.get("poses", {}).items():
                     per_method.setdefault(name, []).append(pose)
@@ -112,10 +113,31 @@ def evaluate_labels(
         summary["method_counts"] = {str(k): int(v) for k, v in zip(used, counts, strict=True)}
     iou0 = bbox_iou(cat["box_coarse"], cat["gt"])
     summary["mean_iou_coarse"] = float(np.nanmean(iou0)) if np.isfinite(iou0).any() else None
+    summary["pose_box"] = pose_box_summary(cat["box_pose"], cat["box"], cat["gt"])
     summary["mean_ms_per_image"] = float(np.mean(cat["det_ms"] + cat["pose_ms"]))
     summary["n_flagged"] = int(cat["flagged"].sum())
     summary |= group_summaries(rows, labels, cat["gt"], cat["width"])
     return summary, rows
+
+
+def pose_box_summary(box_pose: np.ndarray, box: np.ndarray, box_gt: np.ndarray) -> dict | None:
+    """IoU statistics of the pose's box (``box_pose``, the keypoints projected under
+    the PnP pose) where there is one and the detector's ``box`` elsewhere: ``n_pose``
+    (images with a pose box), ``mean_iou``, ``median_iou``, ``share_iou_under_half``
+    over the images with a true box; None without pose boxes or true boxes."""
+    from satpose.metrics import bbox_iou
+
+    has = np.isfinite(box_pose).all(1)
+    with_gt = np.isfinite(box_gt).all(1)
+    if not has.any() or not with_gt.any():
+        return None
+    iou = np.nan_to_num(bbox_iou(np.where(has[:, None], box_pose, box), box_gt), nan=0.0)[with_gt]
+    return {
+        "n_pose": int(has.sum()),
+        "mean_iou": float(np.mean(iou)),
+        "median_iou": float(np.median(iou)),
+        "share_iou_under_half": float(np.mean(iou < 0.5)),
+    }
 
 
 def group_summaries(rows, labels: Sequence, box_gt: np.ndarray, widths: np.ndarray) -> dict:

@@ -12,6 +12,7 @@ from satpose.geometry.crop import (
 from satpose.geometry.projection import (
     backproject,
     bbox_of_points,
+    pose_box,
     project_camera_points,
     project_points,
     transform_points,
@@ -41,6 +42,7 @@ __all__ = [
     "angle_between",
     "backproject",
     "bbox_of_points",
+    "pose_box",
     "canonical",
     "conjugate",
     "from_scipy",

@@ -191,6 +191,7 @@ def export_run(
             "outputs": {k: OUTPUT_DOCS[k] for k in names},
             "tta_turns": settings.pose_turns,
             "retry_crop_scales": list(settings.retry_crop_scales),
+            "recrop": settings.recrop,
         },
         "crop_scale": settings.crop_scale,
         "pose_param": POSE_PARAM,

@@ -27,8 +27,10 @@ from satpose.data.preprocess import to_float
 from satpose.errors import SatposeError
 from satpose.geometry import Camera
 from satpose.geometry.crop import CropTransform, apply_crop, crop_window, detector_input
+from satpose.geometry.projection import pose_box
 from satpose.inference.decode import decode_outputs
 from satpose.inference.tta import detect_flipped, pose_rotated
+from satpose.tango import KEYPOINTS
 
 #: ``decode(outputs, crops, cameras) -> {"q": (N, 4), "r": (N, 3), ...}``: the pose of
 #: each image and whatever else the decoding reports (method, keypoints, ...).
@@ -41,7 +43,9 @@ class PipelineSettings:
     the detector's refinement passes and the crop scale (a run's config or an export's
     JSON), and the test-time augmentation (:mod:`satpose.inference.tta`): the
     detector's inputs also mirrored (``detector_flips``), the pose network's crops
-    also turned by ``pose_turns`` quarter-turns (1: none)."""
+    also turned by ``pose_turns`` quarter-turns (1: none); the second crops where PnP
+    failed (``retry_crop_scales``) and about each pose's own box (``recrop``), as in
+    :class:`~satpose.model.config.KeypointHeadConfig`."""
 
     detector_input: tuple[int, int]
     pose_input: tuple[int, int]
@@ -52,6 +56,7 @@ class PipelineSettings:
     detector_flips: bool = False
     pose_turns: int = 1
     retry_crop_scales: tuple[float, ...] = ()
+    recrop: bool = False
 
     def with_tta(self, on: bool | None) -> PipelineSettings:
         """These settings with test-time augmentation on (the detector's mirrors and
@@ -85,6 +90,7 @@ class PipelineSettings:
             bool(d.tta_flips),
             int(cfg.model.pose.keypoints.tta_turns),
             tuple(float(v) for v in cfg.model.pose.keypoints.retry_crop_scales),
+            bool(cfg.model.pose.keypoints.recrop),
         )
 
     @classmethod
@@ -102,6 +108,7 @@ class PipelineSettings:
             bool(d["detector"].get("tta_flips", False)),
             int(d["pose"].get("tta_turns", 1)),
             tuple(float(v) for v in d["pose"].get("retry_crop_scales", ())),
+            bool(d["pose"].get("recrop", False)),
         )
 
 
@@ -221,6 +228,7 @@ def _empty() -> dict[str, np.ndarray]:
         "r": z((0, 3)),
         "box": z((0, 4)),
         "box_coarse": z((0, 4)),
+        "box_pose": z((0, 4)),
         "confidence": z(0),
         "flagged": z(0, bool),
     }
@@ -243,7 +251,10 @@ class Pipeline:
     ) -> dict[str, np.ndarray]:
         """Poses of 8-bit gray images ``(H, W)`` of any sizes (``camera`` is scaled to
         each): ``q (N, 4)``, ``r (N, 3)``, ``box (N, 4)`` (after the refinement
-        passes), ``box_coarse (N, 4)`` (pass 0 alone), the detector's ``confidence
+        passes), ``box_coarse (N, 4)`` (pass 0 alone), ``box_pose (N, 4)`` (the box of
+        the keypoints projected under the reported pose where it is a PnP one, NaN
+        elsewhere: on rendered test images closer to the true box than the
+        detector's, docs/model.md), the detector's ``confidence
         (N,)`` and ``flagged (N,)`` (:class:`Detections`: the box, and so the pose, of
         a flagged image are not to be trusted), ``det_ms`` / ``pose_ms`` (each
         stage's wall time with its pre/post-processing, divided by N) and what the
@@ -272,11 +283,14 @@ class Pipeline:
             sub_imgs, sub_cams = [fimgs[i] for i in again], [cams[i] for i in again]
             new = self._pose(sub_imgs, boxes[again], sub_cams, scale)
             decoded = _take_rows(decoded, new, again, _pnp_found(new))
+        if s.recrop and "reproj_px" in decoded:
+            decoded = self._recrop(fimgs, decoded, cams)
         t2 = time.perf_counter()
         return {
             **decoded,
             "box": boxes,
             "box_coarse": det.coarse,
+            "box_pose": _pnp_boxes(decoded, cams),
             "confidence": det.confidence,
             "flagged": det.flagged,
             "det_ms": np.full(n, 1e3 * (t1 - t0) / n),
@@ -290,6 +304,39 @@ class Pipeline:
         x = np.stack([apply_crop(im, c) for im, c in zip(fimgs, crops, strict=True)])
         outputs = pose_rotated(self.backend.pose, x[:, None].astype(np.float32), s.pose_turns)
         return self.decode(outputs, crops, cams)
+
+    def _recrop(self, fimgs, decoded: dict, cams) -> dict:
+        """A second pose pass on crops about the box of each image's reported pose (the
+        keypoints projected under it); its PnP pose replaces the first where its
+        reprojection error is lower, or where the first is not a PnP pose."""
+        boxes = _pose_boxes(decoded["q"], decoded["r"], cams)
+        rows = np.flatnonzero(_usable(boxes, np.zeros((len(boxes), 4)))[1])
+        if not len(rows):
+            return decoded
+        sub_imgs, sub_cams = [fimgs[i] for i in rows], [cams[i] for i in rows]
+        new = self._pose(sub_imgs, boxes[rows], sub_cams, self.settings.crop_scale)
+        found, before = _pnp_found(new), _pnp_found(decoded)[rows]
+        rp_new, rp_old = np.asarray(new["reproj_px"]), np.asarray(decoded["reproj_px"])[rows]
+        return _take_rows(decoded, new, rows, found & (~before | (rp_new < rp_old)))
+
+
+def _pose_boxes(q: np.ndarray, r: np.ndarray, cams: Sequence[Camera]) -> np.ndarray:
+    """``(N, 4)``: the box of the Tango keypoints projected under each pose (NaN where
+    the pose is not finite or lies behind the camera)."""
+    out = np.full((len(q), 4), np.nan)
+    for i, cam in enumerate(cams):
+        if np.isfinite(q[i]).all() and np.isfinite(r[i]).all():
+            out[i] = pose_box(KEYPOINTS, q[i], r[i], cam)
+    return out
+
+
+def _pnp_boxes(decoded: Mapping, cams: Sequence[Camera]) -> np.ndarray:
+    """The pose boxes (:func:`_pose_boxes`) of the images whose reported pose is a PnP
+    one, NaN elsewhere (no keypoint method: NaN everywhere)."""
+    if "reproj_px" not in decoded:
+        return np.full((len(decoded["q"]), 4), np.nan)
+    boxes = _pose_boxes(decoded["q"], decoded["r"], cams)
+    return np.where(_pnp_found(decoded)[:, None], boxes, np.nan)
 
 
 def _pnp_found(decoded: Mapping) -> np.ndarray:

@@ -59,6 +59,8 @@ class Prediction:
     keypoints: np.ndarray | None = None
     keypoint_confidence: np.ndarray | None = None
     reproj_px: float = float("nan")
+    #: the box of the keypoints projected under a PnP pose (None without one)
+    box_pose: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -185,6 +187,8 @@ class Predictor:
                     pred.keypoints = res["keypoints"][i]
                     pred.keypoint_confidence = res["keypoint_confidence"][i]
                     pred.reproj_px = float(res["reproj_px"][i])
+                if "box_pose" in res and np.isfinite(res["box_pose"][i]).all():
+                    pred.box_pose = res["box_pose"][i]
                 out.append(pred)
         return out
 
@@ -282,6 +286,7 @@ def _method_fields(p: Prediction) -> dict:
         d["keypoints"] = [[float(u), float(v)] for u, v in p.keypoints]
         d["keypoint_confidence"] = [float(c) for c in p.keypoint_confidence]
         d["reprojection_px"] = None if math.isnan(p.reproj_px) else p.reproj_px
+        d["box_pose"] = None if p.box_pose is None else [float(v) for v in p.box_pose]
     return d
 
 

@@ -19,7 +19,10 @@ class KeypointHeadConfig(BaseModel):
     also runs each crop turned by half- or quarter-turns and averages the heatmaps
     turned back (:mod:`satpose.inference.tta`; 4 needs a square crop). An image on
     which PnP finds no pose is cropped again at each of ``retry_crop_scales`` (times
-    the box, as ``data.crop_scale``) in turn, and the first PnP pose is kept."""
+    the box, as ``data.crop_scale``) in turn, and the first PnP pose is kept. With
+    ``recrop`` every image is then cropped again about the box of its pose (the
+    keypoints projected under it), and the second pass's PnP pose replaces the first
+    where its reprojection error is lower (or the first pass found none)."""
 
     model_config = ConfigDict(extra="forbid")
 
@@ -28,6 +31,7 @@ class KeypointHeadConfig(BaseModel):
     sigma: float = Field(4.0, gt=0.0)
     tta_turns: Literal[1, 2, 4] = 1
     retry_crop_scales: tuple[float, ...] = ()
+    recrop: bool = False
 
     @model_validator(mode="after")
     def _check(self) -> KeypointHeadConfig:

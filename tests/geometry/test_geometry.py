@@ -25,6 +25,7 @@ from satpose.geometry import (
     matrix_from_quat,
     multiply,
     normalize,
+    pose_box,
     project_camera_points,
     project_points,
     quat_from_axis_angle,
@@ -267,6 +268,21 @@ def test_bbox_of_points_ignores_nan(recwarn):
     np.testing.assert_array_equal(box[0], [1.0, 2.0, 4.0, 5.0])
     assert np.isnan(box[1]).all()  # nothing in view: no box, and no warning
     assert not [w for w in recwarn if issubclass(w.category, RuntimeWarning)]
+
+
+def test_pose_box_by_hand():
+    """Two points 10 m ahead: their pixels' outer edges, clipped to the image; NaN for
+    a pose behind the camera."""
+    cam = Camera.speed()
+    pts = np.array([[0.0, 0.0, 0.0], [0.1, 0.2, 0.0], [-50.0, 0.0, 0.0]])
+    q, r = np.array([1.0, 0.0, 0.0, 0.0]), np.array([0.0, 0.0, 10.0])
+    u1, v1 = cam.cx + cam.fx * 0.01, cam.cy + cam.fy * 0.02
+    np.testing.assert_allclose(
+        pose_box(pts[:2], q, r, cam), [cam.cx - 0.5, cam.cy - 0.5, u1 + 0.5, v1 + 0.5]
+    )
+    np.testing.assert_allclose(pose_box(pts, q, r, cam), [-0.5, cam.cy - 0.5, u1 + 0.5, v1 + 0.5])
+    both = pose_box(pts[:2], np.stack([q, q]), np.stack([r, -r]), cam)
+    assert np.isfinite(both[0]).all() and np.isnan(both[1]).all()
 
 
 # --- projection: properties ------------------------------------------------------

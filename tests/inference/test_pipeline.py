@@ -11,9 +11,10 @@ import numpy as np
 import pytest
 
 from satpose.errors import SatposeError
-from satpose.geometry import Camera
+from satpose.geometry import Camera, pose_box
 from satpose.inference.decode import decode_transformer
 from satpose.inference.pipeline import Backend, Pipeline, PipelineSettings
+from satpose.tango import KEYPOINTS
 
 CAM = Camera.speed().scaled(960, 600)
 SETTINGS = PipelineSettings((80, 128), (48, 48), 1.25, refine_passes=1, refine_scale=2.0)
@@ -69,6 +70,7 @@ def test_settings_from_config_and_export_agree(tiny_config):
             "model.detector.tta_flips": True,
             "model.pose.keypoints.tta_turns": 2,
             "model.pose.keypoints.retry_crop_scales": [1.1, 1.5],
+            "model.pose.keypoints.recrop": True,
             "data.crop_scale": 1.3,
         }
     )
@@ -77,17 +79,20 @@ def test_settings_from_config_and_export_agree(tiny_config):
         "detector": {
             "input_size": [48, 80], "refine_passes": 1, "refine_scale": 2.0, "tta_flips": True
         },
-        "pose": {"input_size": [48, 48], "tta_turns": 2, "retry_crop_scales": [1.1, 1.5]},
+        "pose": {
+            "input_size": [48, 48], "tta_turns": 2, "retry_crop_scales": [1.1, 1.5], "recrop": True
+        },
         "crop_scale": 1.3,
     }  # fmt: skip
     assert PipelineSettings.from_export(export) == s
     assert s.detector_flips and s.pose_turns == 2 and s.retry_crop_scales == (1.1, 1.5)
+    assert s.recrop
     assert s.det_wh == (80, 48) and s.crop_wh == (48, 48)
     # exports that predate refinement: no passes
     old = {**export, "detector": {"input_size": [48, 80]}, "pose": {"input_size": [48, 48]}}
     s_old = PipelineSettings.from_export(old)
     assert s_old.refine_passes == 0 and not s_old.detector_flips and s_old.pose_turns == 1
-    assert s_old.retry_crop_scales == ()
+    assert s_old.retry_crop_scales == () and not s_old.recrop
 
 
 def test_stages_see_the_inputs_they_should():
@@ -212,3 +217,47 @@ def test_images_without_a_pnp_pose_are_cropped_again():
     np.testing.assert_allclose(got["poses"]["keypoints"][1][1], got["r"][1])
     np.testing.assert_array_equal(got["r"][[0, 2]], base["r"][[0, 2]])
     assert np.isnan(got["poses"]["keypoints"][1][2]).all()
+
+
+def test_recrop_about_the_pose_box_keeps_the_lower_reprojection_error():
+    """``recrop``: every image is cropped again about the box of its reported pose's
+    projected keypoints; the second PnP pose is kept where its reprojection error is
+    lower or the first was no PnP pose (a stand-in decoder whose errors are fixed per
+    call), and ``box_pose`` is the box of the reported PnP pose, NaN elsewhere."""
+    calls = []
+    rp = [np.array([5.0, 1.0, np.nan]), np.array([2.0, 3.0, 4.0])]
+
+    def decode(outputs, crops, cameras):
+        k = len(calls)
+        calls.append([(c.x0 + c.width / 2, c.y0 + c.height / 2) for c in crops])
+        ok = np.isfinite(rp[k])
+        q = np.tile([1.0, 0.0, 0.0, 0.0], (3, 1))
+        r = np.c_[np.full(3, 0.1 * k), np.zeros(3), np.full(3, 10.0 + k)]
+        return {
+            "q": q, "r": r, "method": np.where(ok, "fused", "transformer").astype(object),
+            "pnp_ok": ok, "reproj_px": rp[k],
+            "poses": {"fused": (q, r), "keypoints": (q, np.where(ok[:, None], r, np.nan))},
+        }  # fmt: skip
+
+    imgs = scene(3)
+    pipe = Pipeline(Backend(centroid_detector, moment_pose), SETTINGS, decode=decode)
+    once = pipe.infer(imgs, CAM)
+    assert len(calls) == 1 and np.isnan(once["box_pose"][2]).all()
+    np.testing.assert_allclose(
+        once["box_pose"][0], pose_box(KEYPOINTS, once["q"][0], once["r"][0], CAM)
+    )
+    calls.clear()
+    got = replace(pipe, settings=replace(SETTINGS, recrop=True)).infer(imgs, CAM)
+    assert len(calls) == 2
+    # the second crops are centred on the first poses' boxes
+    box0 = pose_box(KEYPOINTS, once["q"][0], once["r"][0], CAM)
+    centre = ((box0[0] + box0[2]) / 2, (box0[1] + box0[3]) / 2)
+    np.testing.assert_allclose(calls[1][0], centre, atol=1.0)
+    np.testing.assert_array_equal(got["reproj_px"], [2.0, 1.0, 4.0])
+    np.testing.assert_allclose(got["r"][:, 2], [11.0, 10.0, 11.0])
+    assert list(got["method"]) == ["fused"] * 3
+    for i in range(3):
+        np.testing.assert_allclose(
+            got["box_pose"][i], pose_box(KEYPOINTS, got["q"][i], got["r"][i], CAM)
+        )
+    np.testing.assert_array_equal(got["box"], once["box"])  # the detector's box stays
