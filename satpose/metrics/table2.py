@@ -132,6 +132,16 @@ def format_table2(
         if counts:
             used = ", ".join(f"{k} {v}" for k, v in counts.items())
             out.append(f"  reported pose by method: {used}")
+    pb = summary.get("pose_box")
+    if pb:
+        # the keypoints projected under the PnP pose (the detector's box elsewhere);
+        # the IoU columns above are the detector's
+        out.append(
+            f"  box of the pose ({pb['n_pose']} images with a PnP pose, the detector's box "
+            f"elsewhere): mean IoU {format_number(pb['mean_iou'], 4)}, median "
+            f"{format_number(pb['median_iou'], 4)}, under 0.5 "
+            f"{format_number(pb['share_iou_under_half'], 3)}"
+        )
     return "\n".join(out)
 
 

@@ -167,3 +167,20 @@ def test_keypoint_method_row_is_over_the_images_with_a_pose():
         "satpose dual transformer",
         "satpose keypoints + PnP (3 of 4 images)",
     ]
+
+
+def test_pose_box_summary_by_hand():
+    """The pose's box where there is one, the detector's elsewhere; images without a
+    true box left out; None without any pose box."""
+    import numpy as np
+
+    from satpose.evaluation.evaluator import pose_box_summary
+
+    gt = np.array([[0.0, 0.0, 10.0, 10.0]] * 3 + [[np.nan] * 4])
+    det = np.array([[0.0, 0.0, 5.0, 10.0], [0.0, 0.0, 10.0, 10.0], [0.0, 0.0, 10.0, 10.0]] * 1)
+    det = np.vstack([det, det[:1]])
+    pose = np.array([[0.0, 0.0, 10.0, 5.0], [np.nan] * 4, [20.0, 20.0, 30.0, 30.0], [0.0] * 4])
+    s = pose_box_summary(pose, det, gt)
+    # IoUs 0.5 (pose), 1.0 (the detector's: no pose box), 0.0 (pose); the 4th has no truth
+    assert s == {"n_pose": 3, "mean_iou": 0.5, "median_iou": 0.5, "share_iou_under_half": 1 / 3}
+    assert pose_box_summary(np.full((4, 4), np.nan), det, gt) is None
