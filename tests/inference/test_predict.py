@@ -51,6 +51,7 @@ def test_predict_cli_writes_kelvins_csv_and_json(trained, tmp_path):
         assert p["method"] in ("fused", "transformer")
         assert len(p["keypoints"]) == 11 and len(p["keypoint_confidence"]) == 11
         assert (p["reprojection_px"] is None) == (p["method"] == "transformer")
+        assert (p["box_pose"] is None) == (p["method"] == "transformer")
     assert doc["camera"]["width"] == 128
     from satpose.data.submission import read_submission
 
