@@ -8,6 +8,7 @@ pass updated are put back.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,6 +34,13 @@ LossHook = Callable[[int, torch.Tensor], torch.Tensor]
 
 class TrainingDiverged(SatposeError):
     """Too many batches with a non-finite loss, or non-finite weights."""
+
+
+def trains_pose(cfg: TrainConfig, step: int) -> bool:
+    """Whether step ``step`` trains the pose network (every ``optim.pose_every``-th
+    step; never with 0)."""
+    every = cfg.optim.pose_every
+    return bool(every) and step % every == 0
 
 
 def _finite_module(m: torch.nn.Module) -> bool:
@@ -174,12 +182,12 @@ class Networks:
     def _loss(
         self, batch: dict[str, torch.Tensor], cfg: TrainConfig, device: torch.device, step: int
     ):
-        amp, every = self.amp_dtype, cfg.optim.pose_every
+        amp = self.amp_dtype
         with torch.autocast(device.type, dtype=amp, enabled=amp is not None):
             # on the steps without the pose network its loss is 0 and its weights
             # get no gradient (AdamW leaves them as they are)
             pred = {}
-            if every and step % every == 0:
+            if trains_pose(cfg, step):
                 pred = self.pose_step(batch["crop_image"].to(device, non_blocking=True))
             nbox = self.detector_step(batch["det_image"].to(device, non_blocking=True))
         keys = ("t", "q", "det_box", "kp", "kp_valid", "det_mask", "det_mask_valid")
@@ -241,4 +249,7 @@ class Networks:
                     b.copy_(v)
             self.optimizer.zero_grad(set_to_none=True)
         self.scheduler.step()
-        return (loss.item(), lp.item(), ld.item()) if ok else None
+        if not ok:
+            return None
+        # NaN: this step did not train the pose network (its loss is not 0 there)
+        return loss.item(), lp.item() if trains_pose(cfg, step) else math.nan, ld.item()

@@ -43,6 +43,7 @@ class Progress:
     # the current epoch's LossMeter, so that a resumed epoch's mean losses are the same
     loss_sums: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     loss_n: int = 0
+    loss_n_pose: int | None = None  # batches that trained the pose network (None: loss_n)
     seconds: float = 0.0  # of the run's invocations up to this checkpoint (history's time_s)
 
     def state(self) -> dict[str, Any]:
@@ -58,14 +59,22 @@ class Progress:
 
 @dataclass
 class LossMeter:
-    """Sums of ``(loss, pose_loss, detector_loss)`` over an epoch's finite batches."""
+    """Sums of ``(loss, pose_loss, detector_loss)`` over an epoch's finite batches; a
+    NaN pose loss marks a batch that did not train the pose network
+    (``optim.pose_every``), left out of the pose loss's mean (``n_pose`` batches)."""
 
     sums: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     n: int = 0
+    n_pose: int = 0
 
     def add(self, losses: tuple[float, float, float]) -> None:
-        self.sums = [s + v for s, v in zip(self.sums, losses, strict=True)]
+        pose = not math.isnan(losses[1])
+        values = (losses[0], losses[1] if pose else 0.0, losses[2])
+        self.sums = [s + v for s, v in zip(self.sums, values, strict=True)]
         self.n += 1
+        self.n_pose += int(pose)
 
     def means(self) -> list[float]:
-        return [s / max(self.n, 1) for s in self.sums]
+        """Mean loss, pose loss (NaN without a pose batch) and detector loss."""
+        pose = self.sums[1] / self.n_pose if self.n_pose else math.nan
+        return [self.sums[0] / max(self.n, 1), pose, self.sums[2] / max(self.n, 1)]

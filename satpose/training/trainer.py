@@ -232,7 +232,8 @@ class Trainer:
         self.sampler.set_position(p.epoch, p.batch_in_epoch)
         self.train_ds.set_epoch(p.epoch)
         # a resumed epoch goes on with its losses so far (saved in last.ckpt)
-        meter = LossMeter(list(p.loss_sums), p.loss_n) if p.batch_in_epoch else LossMeter()
+        n_pose = p.loss_n if p.loss_n_pose is None else p.loss_n_pose
+        meter = LossMeter(list(p.loss_sums), p.loss_n, n_pose) if p.batch_in_epoch else LossMeter()
         bar = tqdm(
             self._loader(),
             total=self.n_batches,
@@ -262,7 +263,7 @@ class Trainer:
             self._count_skipped()
         else:
             meter.add(losses)
-            p.loss_sums, p.loss_n = list(meter.sums), meter.n
+            p.loss_sums, p.loss_n, p.loss_n_pose = list(meter.sums), meter.n, meter.n_pose
         p.step += 1
         p.batch_in_epoch += 1
 

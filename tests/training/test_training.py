@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 import pickle
 import socket
@@ -449,14 +450,28 @@ def test_pose_every_trains_the_pose_network_on_every_kth_step_only(
         pose_moved, det_moved = not all(same(pose0, nets.pose)), not all(same(det0, nets.detector))
         assert det_moved and ld > 0, step
         assert pose_moved == (step % 3 == 0), step
-        assert (lp > 0) == (step % 3 == 0), step
+        # the pose loss of a step without the pose network is NaN (not a 0 to average)
+        assert (lp > 0) == (step % 3 == 0) and math.isnan(lp) == (step % 3 != 0), step
     # 0: the detector alone
     cfg0 = tiny_config(**{"optim.pose_every": 0})
     pose0 = snapshot(nets.pose)
     for step in range(3):
         _, lp, _ = nets.train_step(batch, cfg0, tr.device, tr.info, step=step)
-        assert lp == 0.0
+        assert math.isnan(lp)
     assert all(same(pose0, nets.pose))
+
+
+def test_loss_meter_averages_the_pose_loss_over_pose_steps_only():
+    from satpose.training.progress import LossMeter
+
+    m = LossMeter()
+    for losses in ((3.0, 2.0, 1.0), (1.0, math.nan, 1.0), (1.0, math.nan, 0.5), (5.0, 4.0, 0.5)):
+        m.add(losses)
+    assert (m.n, m.n_pose) == (4, 2)
+    assert m.means() == [2.5, 3.0, 0.75]
+    empty = LossMeter()
+    empty.add((1.0, math.nan, 1.0))
+    assert math.isnan(empty.means()[1]) and empty.means()[0] == 1.0
 
 
 @pytest.mark.parametrize("channels_last", [True, False])
