@@ -71,7 +71,7 @@ model:
     channels: 48
     drop_path_rate: 0.0
     refine_passes: 1
-    refine_scale: 1.6
+    refine_scale: 1.4
     refine_train_fraction: 0.5
     refine_train_fill:
     - 0.45
