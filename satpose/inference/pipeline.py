@@ -310,7 +310,7 @@ class Pipeline:
         keypoints projected under it); its PnP pose replaces the first where its
         reprojection error is lower, or where the first is not a PnP pose."""
         boxes = _pose_boxes(decoded["q"], decoded["r"], cams)
-        rows = np.flatnonzero(_usable(boxes, np.zeros((len(boxes), 4)))[1])
+        rows = np.flatnonzero(_usable(boxes, np.zeros((len(boxes), 4)))[1])  # finite, not empty
         if not len(rows):
             return decoded
         sub_imgs, sub_cams = [fimgs[i] for i in rows], [cams[i] for i in rows]
