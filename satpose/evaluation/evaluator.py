@@ -87,7 +87,7 @@ def evaluate_labels(
                 imgs = [read_gray(split.image_path(lb)) for lb in chunk]
                 res = pipe.infer(imgs, camera, matcher=matcher)
                 for k in keys:
-                    parts[k].append(res.get(k, np.full((len(chunk), 4), np.nan)))
+                    parts[k].append(res[k])
                 parts["method"].append(np.asarray(res.get("method", ["pose"] * len(chunk))))
                 for name, pose in res.get("poses", {}).items():
                     per_method.setdefault(name, []).append(pose)
