@@ -20,6 +20,7 @@ and is shipped with another run's detector (``python -m satpose.zoo.ship RUN NAM
 --detector-from DETECTOR_RUN``):
 
     python -m satpose.training.crop_pretrain render CROPS --n 8000 --seed 11
+    python -m satpose.training.crop_pretrain cut DATA CROPS --seed 21   # from a dataset's images
     python -m satpose.training.crop_pretrain render VAL --n 500 --seed 12
     python -m satpose.training.crop_pretrain train KP_RUN --crops CROPS --val VAL --steps 13000
     python -m satpose.training.crop_pretrain train RUN --phase transformer --init KP_RUN \\
@@ -36,7 +37,14 @@ from pathlib import Path
 
 import numpy as np
 
-from satpose.training.crops import ShardPool, augment_crop, load_val, render_shards, score
+from satpose.training.crops import (
+    ShardPool,
+    augment_crop,
+    cut_shards,
+    load_val,
+    render_shards,
+    score,
+)
 
 #: each phase: the pose network's heads, and the head it trains on the frozen rest
 #: (None: the whole network)
@@ -46,11 +54,12 @@ PHASES = {
 }
 
 
-def _config(phase: str):
-    """The quick preset with the phase's pose-network heads."""
+def _config(phase: str, size: int):
+    """The quick preset with the phase's pose-network heads, for crops of ``size`` px."""
     from satpose.config import apply_overrides, load_preset
 
-    return apply_overrides(load_preset("quick"), {"model.pose.heads": PHASES[phase][0]})
+    overrides = {"model.pose.heads": PHASES[phase][0], "model.pose.input_size": [size, size]}
+    return apply_overrides(load_preset("quick"), overrides)
 
 
 def _append_row(path: Path, row: dict) -> None:
@@ -93,13 +102,14 @@ def _network(phase: str, cfg, init: Path | None):
 
     net = create_pose_net(cfg.model.pose).to(memory_format=torch.channels_last)
     head = PHASES[phase][1]
+    if init is not None:  # any head of the init's the phase lacks (or it lacks) is skipped
+        path = Path(init) / "pose.safetensors"
+        heads = tuple(m for mods in net.HEAD_MODULES.values() for m in mods)
+        load_state_dict_checked(net, load_weights(path, kind="pose")[0], path, optional=heads)
     if head is None:
         return net, list(net.parameters()), net.train
     if init is None:
         raise ValueError(f"phase {phase!r} starts from a keypoint run: give init")
-    path = Path(init) / "pose.safetensors"
-    heads = tuple(m for mods in net.HEAD_MODULES.values() for m in mods)
-    load_state_dict_checked(net, load_weights(path, kind="pose")[0], path, optional=heads)
     trained = [getattr(net, m) for m in net.HEAD_MODULES[head]]
     net.requires_grad_(False)
     for m in trained:
@@ -169,7 +179,17 @@ def train(
 
     run = Path(run)
     run.mkdir(parents=True, exist_ok=True)
-    cfg = _config(phase)
+    pool, val = ShardPool(crops), load_val(val_dir)
+    if not len(pool):
+        from satpose.errors import SatposeError
+
+        raise SatposeError(f"{crops}: no shard_*.npz (render or cut them first)")
+    size = pool.images.shape[1]
+    if val["images"].shape[1] != size:
+        from satpose.errors import SatposeError
+
+        raise SatposeError(f"{val_dir}: {val['images'].shape[1]} px crops, not {size} like {crops}")
+    cfg = _config(phase, size)
     net, params, train_mode = _network(phase, cfg, init)
     opt = torch.optim.AdamW(params, lr, weight_decay=1e-4)
 
@@ -185,7 +205,6 @@ def train(
         opt.load_state_dict(st["opt"])
         sched.load_state_dict(st["sched"])
         step, best, elapsed0 = st["step"], st["best"], st["seconds"]
-    pool, val = ShardPool(crops), load_val(val_dir)
     _write_records(run, cfg, val["camera"])
     key = "val_kp_median_px" if phase == "keypoints" else "val_transformer_median_t_rel"
     t0, losses = time.monotonic(), []
@@ -230,26 +249,44 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--seed", type=int, required=True)
     r.add_argument("--start", type=int, default=0)
     r.add_argument("--shard", type=int, default=1000)
+    r.add_argument("--crop", type=int, default=128, help="crop side in pixels")
+    c = sub.add_parser("cut", help="cut crops from a SPEED-layout dataset's images into shards")
+    c.add_argument("data", type=Path)
+    c.add_argument("out", type=Path)
+    c.add_argument("--seed", type=int, required=True, help="of the jitter; names the shards")
+    c.add_argument("--split", default="train")
+    c.add_argument("--limit", type=int, default=None, help="the split's first N images only")
+    c.add_argument("--shard", type=int, default=1000)
+    c.add_argument("--crop", type=int, default=128, help="crop side in pixels")
     t = sub.add_parser("train", help="train (or go on training) a run on the shards")
     t.add_argument("run", type=Path)
     t.add_argument("--crops", type=Path, required=True)
     t.add_argument("--val", type=Path, required=True)
     t.add_argument("--steps", type=int, required=True, help="in all; the cosine ends there")
     t.add_argument("--phase", choices=sorted(PHASES), default="keypoints")
-    t.add_argument("--init", type=Path, help="phase transformer: the keypoint run")
+    t.add_argument(
+        "--init",
+        type=Path,
+        help="a run to start from (phase transformer: the keypoint run, required; phase "
+        "keypoints: a fine-tune, e.g. at another crop size)",
+    )
     t.add_argument("--minutes", type=float, default=None, help="of this call")
     t.add_argument("--batch", type=int, default=32)
     t.add_argument("--lr", type=float, default=2e-3)
     t.add_argument("--eval-every", type=int, default=500)
     t.add_argument("--threads", type=int, default=1)
     a = ap.parse_args(argv)
-    if a.cmd == "render":
+    if a.cmd in ("render", "cut"):
         t0 = time.monotonic()
 
         def shown(path: Path) -> None:
             print(f"{path} ({time.monotonic() - t0:.0f} s)", flush=True)
 
-        render_shards(a.out, seed=a.seed, n=a.n, start=a.start, shard=a.shard, on_shard=shown)
+        kw = dict(seed=a.seed, shard=a.shard, crop=a.crop, on_shard=shown)
+        if a.cmd == "render":
+            render_shards(a.out, n=a.n, start=a.start, **kw)
+        else:
+            cut_shards(a.data, a.out, split=a.split, limit=a.limit, **kw)
         return 0
     import torch
 
@@ -260,4 +297,9 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    from satpose.errors import SatposeError
+
+    try:
+        raise SystemExit(main())
+    except SatposeError as e:  # bad input: one line, no traceback
+        raise SystemExit(f"error: {e}") from None

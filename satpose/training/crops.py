@@ -93,6 +93,74 @@ def render_shards(
     return written
 
 
+def cut_shards(
+    data: Path,
+    out: Path,
+    *,
+    seed: int,
+    split: str = "train",
+    limit: int | None = None,
+    shard: int = 1000,
+    crop: int = 128,
+    scale: float = 1.25,
+    jitter: tuple[float, float] = (0.1, 0.15),
+    on_shard=None,
+) -> list[Path]:
+    """Shards like :func:`render_shards`'s, cut from the images of a SPEED-layout
+    dataset's ``split`` (the first ``limit``): a window about each image's jittered true
+    box, cut by the pipeline's :func:`~satpose.geometry.apply_crop` (the same pixels
+    the pipeline's crop sees). Decoding an image costs far less than rendering a crop,
+    and it is how real images (SPEED's) become pre-training crops. Shards already there
+    are kept; the images must all have one size."""
+    from satpose.data.boxes import label_box_at
+    from satpose.data.images import read_gray
+    from satpose.data.layout import Dataset
+    from satpose.errors import SatposeError
+    from satpose.geometry import apply_crop, crop_window, project_points
+    from satpose.inference.pipeline import camera_for
+    from satpose.tango import KEYPOINTS
+
+    ds = Dataset.open(data)
+    sp = ds.split(split)
+    labels = sp.labels[:limit]
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    written, size = [], None
+    for s0 in range(0, len(labels), shard):
+        path = out / SHARD.format(seed=seed, start=s0)
+        if path.exists():
+            continue
+        part = labels[s0 : s0 + shard]
+        rec = {
+            "images": np.zeros((len(part), crop, crop), np.uint8),
+            "kp": np.zeros((len(part), len(KEYPOINTS), 2), np.float32),
+            "q": np.stack([lb.q for lb in part]),
+            "r": np.stack([lb.r for lb in part]),
+            "crop": np.zeros((len(part), 4)),
+            "earth": np.array([lb.extra.get("background") == "earth" for lb in part]),
+        }
+        for j, lb in enumerate(part):
+            img = read_gray(sp.image_path(lb))
+            if size is None:
+                size = (img.shape[1], img.shape[0])
+                cam = camera_for(ds.camera, *size)
+            elif (img.shape[1], img.shape[0]) != size:
+                raise SatposeError(f"{lb.filename}: {img.shape[1]}x{img.shape[0]}, not {size}")
+            rng = np.random.default_rng([seed, s0 + j])
+            box = label_box_at(lb, ds.camera, size)
+            cw = crop_window(box, (crop, crop), scale=scale, jitter=jitter, rng=rng)
+            rec["images"][j] = apply_crop(img, cw)
+            rec["kp"][j] = cw.to_crop(project_points(KEYPOINTS, lb.q, lb.r, cam))
+            rec["crop"][j] = [cw.x0, cw.y0, cw.width, cw.height]
+        tmp = path.with_suffix(".tmp.npz")
+        np.savez(tmp, **rec, camera=np.array([cam.fx, cam.fy, cam.cx, cam.cy, *size]))
+        tmp.rename(path)
+        written.append(path)
+        if on_shard is not None:
+            on_shard(path)
+    return written
+
+
 def augment_crop(
     img: np.ndarray, kp: np.ndarray, rng: np.random.Generator, *, geometric: bool = True
 ):

@@ -102,3 +102,56 @@ def test_training_resumes_and_its_run_ships(tmp_path):
     pipeline, config, camera = load_run(folder)
     assert list(config.model.pose.heads) == ["transformer", "keypoints"]
     assert camera.size == (960, 600)
+
+
+def test_cut_crops_are_windows_about_the_true_boxes_of_a_dataset(speed_dataset, tmp_path):
+    from satpose.data.boxes import label_box_at
+    from satpose.data.images import read_gray
+    from satpose.data.layout import Dataset
+    from satpose.geometry import CropTransform, apply_crop
+
+    shards = ck.cut_shards(speed_dataset, tmp_path, seed=3, limit=5, shard=3, crop=48)
+    assert [p.name for p in shards] == ["shard_3_0000000.npz", "shard_3_0000003.npz"]
+    assert ck.cut_shards(speed_dataset, tmp_path, seed=3, limit=5, shard=3, crop=48) == []
+    ds = Dataset.open(speed_dataset)
+    sp = ds.split("train")
+    pool = ck.ShardPool(tmp_path)
+    assert pool.images.shape == (5, 48, 48) and tuple(pool.camera[4:]) == (320, 200)
+    for j, lb in enumerate(sp.labels[:5]):
+        img = read_gray(sp.image_path(lb))
+        box = label_box_at(lb, ds.camera, (img.shape[1], img.shape[0]))
+        x0, y0, w, h = pool.crop[j]
+        # a square window about the box (jitter: 10 % shift, 15 % scale of 1.25x the side)
+        assert w == h and 1.25 * 0.85 <= w / max(box[2] - box[0], box[3] - box[1]) <= 1.25 * 1.15
+        centre = np.array([(box[0] + box[2]) / 2, (box[1] + box[3]) / 2])
+        assert np.all(np.abs(np.array([x0, y0]) + w / 2 - 0.5 - centre) <= 0.1 * w + 1)
+        window = CropTransform(x0, y0, w, h, 48, 48)
+        np.testing.assert_array_equal(pool.images[j], apply_crop(img, window))
+        # the keypoints are the label's, in crop pixels
+        full = window.to_full(pool.kp[j].astype(np.float64))
+        np.testing.assert_allclose(full, np.asarray(lb.extra["keypoints"]), atol=1e-3)
+    np.testing.assert_allclose(pool.q, np.stack([lb.q for lb in sp.labels[:5]]))
+
+
+def test_training_takes_the_crop_size_from_the_crops_and_starts_from_init(tmp_path):
+    from satpose.config import load_config
+    from satpose.errors import SatposeError
+    from satpose.model.weights import load_weights
+
+    ck.render_shards(tmp_path / "c48", seed=1, n=4, shard=4, crop=48)
+    ck.render_shards(tmp_path / "v48", seed=2, n=4, shard=4, crop=48)
+    ck.render_shards(tmp_path / "v64", seed=2, n=4, shard=4, crop=64)
+    with pytest.raises(SatposeError, match="64 px crops, not 48"):
+        cp.train(tmp_path / "bad", tmp_path / "c48", tmp_path / "v64", steps=1, batch=2)
+    with pytest.raises(SatposeError, match="no shard"):
+        cp.train(tmp_path / "bad", tmp_path / "empty", tmp_path / "v48", steps=1, batch=2)
+    run = tmp_path / "run"
+    cp.train(run, tmp_path / "c48", tmp_path / "v48", steps=1, batch=2, eval_every=1)
+    assert list(load_config(run / "config.yaml").model.pose.input_size) == [48, 48]
+    # a keypoint-phase network started from a run has that run's weights
+    cfg = cp._config("keypoints", 48)
+    net, params, _ = cp._network("keypoints", cfg, run)
+    saved = load_weights(run / "pose.safetensors", kind="pose")[0]
+    assert len(params) == len(list(net.parameters()))
+    for k, v in net.state_dict().items():
+        assert torch.equal(v, saved[k]), k
