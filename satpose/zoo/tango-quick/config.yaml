@@ -41,8 +41,8 @@ model:
     backbone: mobilenetv3_small_100
     in_chans: 1
     input_size:
-    - 128
-    - 128
+    - 160
+    - 160
     level_t: 3
     level_r: 4
     d_model: 64
