@@ -45,3 +45,17 @@ def test_demo_refuses_a_folder_of_another_size(tmp_path):
     (tmp_path / STATE_FILE).write_text(json.dumps({"size": {"name": "full"}, "done": {}}))
     with pytest.raises(SatposeError, match="holds a 'full' demo"):
         run_demo(tmp_path, tiny=True, echo=lambda _m: None)
+
+
+def test_a_fine_tune_of_the_shipped_model_keeps_its_input_sizes():
+    import yaml
+
+    from satpose.config import apply_overrides, load_preset
+    from satpose.workflows.demo import SHIPPED, kept_sizes
+    from satpose.zoo import resolve_run
+
+    raw = yaml.safe_load((resolve_run(SHIPPED) / "config.yaml").read_text())["model"]
+    kept = kept_sizes(SHIPPED)
+    cfg = apply_overrides(load_preset("quick"), kept)
+    assert list(cfg.model.pose.input_size) == raw["pose"]["input_size"]
+    assert cfg.model.detector.refine_scale == raw["detector"]["refine_scale"]
