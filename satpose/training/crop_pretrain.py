@@ -37,6 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
+from satpose.errors import SatposeError
 from satpose.training.crops import (
     ShardPool,
     augment_crop,
@@ -178,17 +179,13 @@ def train(
     from satpose.model.weights import save_weights
 
     run = Path(run)
-    run.mkdir(parents=True, exist_ok=True)
     pool, val = ShardPool(crops), load_val(val_dir)
     if not len(pool):
-        from satpose.errors import SatposeError
-
         raise SatposeError(f"{crops}: no shard_*.npz (render or cut them first)")
     size = pool.images.shape[1]
     if val["images"].shape[1] != size:
-        from satpose.errors import SatposeError
-
         raise SatposeError(f"{val_dir}: {val['images'].shape[1]} px crops, not {size} like {crops}")
+    run.mkdir(parents=True, exist_ok=True)
     cfg = _config(phase, size)
     net, params, train_mode = _network(phase, cfg, init)
     opt = torch.optim.AdamW(params, lr, weight_decay=1e-4)
@@ -297,8 +294,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    from satpose.errors import SatposeError
-
     try:
         raise SystemExit(main())
     except SatposeError as e:  # bad input: one line, no traceback

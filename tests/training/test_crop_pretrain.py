@@ -145,6 +145,7 @@ def test_training_takes_the_crop_size_from_the_crops_and_starts_from_init(tmp_pa
         cp.train(tmp_path / "bad", tmp_path / "c48", tmp_path / "v64", steps=1, batch=2)
     with pytest.raises(SatposeError, match="no shard"):
         cp.train(tmp_path / "bad", tmp_path / "empty", tmp_path / "v48", steps=1, batch=2)
+    assert not (tmp_path / "bad").exists()  # bad input leaves no run folder behind
     run = tmp_path / "run"
     cp.train(run, tmp_path / "c48", tmp_path / "v48", steps=1, batch=2, eval_every=1)
     assert list(load_config(run / "config.yaml").model.pose.input_size) == [48, 48]
