@@ -16,6 +16,16 @@ import numpy as np
 SHARD = "shard_{seed}_{start:07d}.npz"
 
 
+def _save_shard(path: Path, rec: dict, cam, size: tuple[int, int], on_shard) -> None:
+    """Write one shard whole (a temporary name, then renamed: a reader never sees half
+    of one) with its camera ``(fx, fy, cx, cy, width, height)``; then ``on_shard(path)``."""
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez(tmp, **rec, camera=np.array([cam.fx, cam.fy, cam.cx, cam.cy, *size]))
+    tmp.rename(path)
+    if on_shard is not None:
+        on_shard(path)
+
+
 def render_shards(
     out: Path,
     *,
@@ -83,12 +93,8 @@ def render_shards(
             rec["q"][j], rec["r"][j] = q, r
             rec["crop"][j] = [cw.x0, cw.y0, cw.width, cw.height]
             rec["earth"][j] = scene.earth is not None
-        tmp = path.with_suffix(".tmp.npz")
-        np.savez(tmp, **rec, camera=np.array([cam.fx, cam.fy, cam.cx, cam.cy, w, h]))
-        tmp.rename(path)
+        _save_shard(path, rec, cam, (w, h), on_shard)
         written.append(path)
-        if on_shard is not None:
-            on_shard(path)
     ren.release()
     return written
 
@@ -152,12 +158,8 @@ def cut_shards(
             rec["images"][j] = apply_crop(img, cw)
             rec["kp"][j] = cw.to_crop(project_points(KEYPOINTS, lb.q, lb.r, cam))
             rec["crop"][j] = [cw.x0, cw.y0, cw.width, cw.height]
-        tmp = path.with_suffix(".tmp.npz")
-        np.savez(tmp, **rec, camera=np.array([cam.fx, cam.fy, cam.cx, cam.cy, *size]))
-        tmp.rename(path)
+        _save_shard(path, rec, cam, size, on_shard)
         written.append(path)
-        if on_shard is not None:
-            on_shard(path)
     return written
 
 
