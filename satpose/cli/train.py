@@ -63,12 +63,19 @@ def command(
     overrides = parse_set(set_ or [])
     if device is not None:
         overrides["runtime.device"] = device
+    kept = {}
     if weights is not None:
-        from satpose.zoo import resolve_run
+        from satpose.zoo import weights_sizes
 
-        resolve_run(weights)  # a clear error now rather than after the data checks
+        kept = weights_sizes(weights)  # also a clear error now for a bad name
         overrides["weights"] = weights
-    cfg = resolve_config(preset, config, overrides)
+    cfg = resolve_config(preset, config, overrides, defaults=kept)
+    if kept:
+        p, d = cfg.model.pose, cfg.model.detector
+        typer.echo(
+            f"fine-tuning {weights}: pose input {p.input_size[0]}x{p.input_size[1]}, "
+            f"refinement window {d.refine_scale}x the box (--set to change)"
+        )
     configure_process(cfg)
     res = train(
         data,

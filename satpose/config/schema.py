@@ -262,9 +262,14 @@ def resolve_config(
     preset: str = "quick",
     config_file: Path | None = None,
     overrides: dict[str, Any] | None = None,
+    defaults: dict[str, Any] | None = None,
 ) -> TrainConfig:
-    """Preset, deep-merged with ``config_file``, then ``overrides`` (dotted keys)."""
-    d = preset_dict(preset)
+    """Preset, then ``defaults`` (dotted keys that replace the preset's values but
+    yield to the file's and the overrides', e.g. the sizes of the weights a fine-tune
+    starts from), deep-merged with ``config_file``, then ``overrides`` (dotted keys)."""
+    d = load_preset(preset).to_dict() if defaults else preset_dict(preset)
+    for k, v in (defaults or {}).items():
+        _set_dotted(d, k, v)
     source = f"preset {preset}"
     if config_file is not None:
         d = deep_merge(d, read_yaml(config_file))

@@ -162,20 +162,6 @@ def start_weights(size: DemoSize, from_scratch: bool) -> str | None:
     return SHIPPED if SHIPPED in {m.name for m in shipped_models()} else None
 
 
-def kept_sizes(name: str) -> dict:
-    """Overrides that keep a shipped model's pose-network input size and refinement
-    window in a fine-tune of it (``tango-quick``'s pose network was trained on 160-px
-    crops, the preset's are 128)."""
-    from satpose.config import load_config
-    from satpose.zoo import resolve_run
-
-    model = load_config(resolve_run(name) / "config.yaml").model
-    return {
-        "model.pose.input_size": list(model.pose.input_size),
-        "model.detector.refine_scale": model.detector.refine_scale,
-    }
-
-
 def _train(
     data: Path,
     run: Path,
@@ -190,11 +176,12 @@ def _train(
     from satpose.config import apply_overrides, load_preset
     from satpose.training.api import train
     from satpose.training.runtime import configure_process
+    from satpose.zoo import weights_sizes
 
     if _run_finished(run):
         echo(f"[2/4] training already finished in {run}")
         return
-    tune = {**FINE_TUNE, **kept_sizes(weights)} if weights else {}
+    tune = {**FINE_TUNE, **weights_sizes(weights)} if weights else {}
     cfg = apply_overrides(load_preset("quick"), {**size.overrides, **tune, "weights": weights})
     start = f"fine-tuning {weights}" if weights else "training from random weights"
     echo(f"[2/4] {start}: the quick preset for at most {minutes:.1f} min into {run}")

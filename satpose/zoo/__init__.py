@@ -64,4 +64,26 @@ def resolve_run(run: Path | str) -> Path:
     raise SatposeError(f"{run}: no such run folder or shipped model (shipped: {known})")
 
 
-__all__ = ["CARD", "ZOO_DIR", "ShippedModel", "is_shipped", "resolve_run", "shipped_models"]
+def weights_sizes(source: Path | str) -> dict:
+    """Dotted config keys that keep the sizes a run's or shipped model's networks were
+    trained at (pose-network input, detector refinement window) in a fine-tune of them:
+    ``tango-quick``'s pose network was trained on 160-px crops, the quick preset's are
+    128, and a network fine-tuned at another size than its own starts worse."""
+    from satpose.config import load_config
+
+    model = load_config(resolve_run(source) / "config.yaml").model
+    return {
+        "model.pose.input_size": list(model.pose.input_size),
+        "model.detector.refine_scale": model.detector.refine_scale,
+    }
+
+
+__all__ = [
+    "CARD",
+    "ZOO_DIR",
+    "ShippedModel",
+    "is_shipped",
+    "resolve_run",
+    "shipped_models",
+    "weights_sizes",
+]

@@ -51,11 +51,11 @@ def test_a_fine_tune_of_the_shipped_model_keeps_its_input_sizes():
     import yaml
 
     from satpose.config import apply_overrides, load_preset
-    from satpose.workflows.demo import SHIPPED, kept_sizes
-    from satpose.zoo import resolve_run
+    from satpose.workflows.demo import SHIPPED
+    from satpose.zoo import resolve_run, weights_sizes
 
     raw = yaml.safe_load((resolve_run(SHIPPED) / "config.yaml").read_text())["model"]
-    kept = kept_sizes(SHIPPED)
+    kept = weights_sizes(SHIPPED)
     cfg = apply_overrides(load_preset("quick"), kept)
     assert list(cfg.model.pose.input_size) == raw["pose"]["input_size"]
     assert cfg.model.detector.refine_scale == raw["detector"]["refine_scale"]

@@ -121,3 +121,29 @@ def test_demo_fine_tunes_the_shipped_model_when_installed(fake_zoo) -> None:
     assert start_weights(FULL, from_scratch=False) == "tango-quick"
     assert start_weights(FULL, from_scratch=True) is None
     assert start_weights(TINY, from_scratch=False) is None  # the tests' tiny networks
+
+
+def test_a_fine_tune_keeps_the_sizes_of_its_weights_unless_told_otherwise(tmp_path) -> None:
+    from satpose.config import load_preset, resolve_config
+
+    run = tmp_path / "run"
+    run.mkdir()
+    own = load_preset("quick").to_dict()
+    own["model"]["pose"]["input_size"] = [96, 96]
+    own["model"]["detector"]["refine_scale"] = 1.3
+    (run / "config.yaml").write_text(json.dumps(own))  # YAML reads JSON
+    kept = zoo.weights_sizes(run)
+    assert kept == {"model.pose.input_size": [96, 96], "model.detector.refine_scale": 1.3}
+
+    cfg = resolve_config("quick", None, {}, defaults=kept)  # the weights' sizes, not the preset's
+    assert list(cfg.model.pose.input_size) == [96, 96] and cfg.model.detector.refine_scale == 1.3
+    cfg = resolve_config("quick", None, {"model.pose.input_size": [64, 64]}, defaults=kept)
+    assert list(cfg.model.pose.input_size) == [64, 64]  # --set wins
+    assert cfg.model.detector.refine_scale == 1.3
+    f = tmp_path / "mine.yaml"
+    f.write_text("model:\n  detector:\n    refine_scale: 2.0\n")
+    cfg = resolve_config("quick", f, {}, defaults=kept)
+    assert cfg.model.detector.refine_scale == 2.0  # and so does a config file
+    assert list(cfg.model.pose.input_size) == [96, 96]
+    with pytest.raises(SatposeError, match="no such run folder"):
+        zoo.weights_sizes(tmp_path / "nothing")
