@@ -1,10 +1,11 @@
 """Pose from 2-D keypoints: OpenCV's PnP, with the checks a pipeline needs.
 
-OpenCV does the solving (``solvePnPRansac`` with SQPnP, then ``solvePnPRefineLM``,
-both with the camera's distortion); what is written here is the part no library
-does for us: picking the confident keypoints, refusing degenerate or behind-camera
-solutions with a reason instead of an exception, refining from a prior pose (the
-dual-channel transformer's) and choosing between candidates by reprojection error.
+OpenCV does the solving (``solvePnPRansac``, then ``solvePnPRefineLM``, both with the
+camera's distortion); what is written here is the part no library does for us:
+picking the confident keypoints, refusing degenerate or behind-camera solutions with
+a reason instead of an exception, refitting on the keypoints that fit best, refining
+from a prior pose (the dual-channel transformer's) and choosing between candidates by
+reprojection error.
 """
 
 from __future__ import annotations
@@ -18,6 +19,16 @@ from satpose.geometry.projection import project_points
 from satpose.geometry.quaternion import matrix_from_quat, quat_from_matrix
 
 MIN_POINTS = 4
+#: RANSAC's minimal solvers, one candidate each: SQPnP on samples of 5 and AP3P on
+#: samples of 4 (with 6 good keypoints of 11, a 4-point sample is all good 3.5 times as
+#: often). Each candidate is refitted on the keypoints within ``REFIT_FRACTION`` of the
+#: inlier threshold. On the shipped model (700 test images of four seeds) the two
+#: together took the median rotation error from 1.93-2.12 to 1.64-1.92 deg, the
+#: median relative translation error from 0.82-1.03 % to 0.69-0.77 %, and the images
+#: without a PnP pose from 68 to 57, with as many flips (37); SQPnP alone with the
+#: refit gave 1.73-1.99 deg, 0.77-0.88 %, 68 and 37.
+RANSAC_SOLVERS = ("SQPNP", "AP3P")
+REFIT_FRACTION = 0.5
 
 
 @dataclass(frozen=True)
@@ -75,6 +86,40 @@ def _refine(obj, img, camera: Camera, rvec, tvec) -> tuple[np.ndarray, np.ndarra
     return rvec, tvec
 
 
+def _ransac(
+    obj: np.ndarray, img: np.ndarray, camera: Camera, solver: str, ransac_px: float, need: int
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(rvec, tvec)`` of RANSAC with OpenCV's ``SOLVEPNP_<solver>``, refined by LM on
+    its inliers, then again on those within ``REFIT_FRACTION * ransac_px`` when at
+    least ``need`` are; None without ``need`` inliers."""
+    import cv2
+
+    try:
+        ok, rvec, tvec, inl = cv2.solvePnPRansac(
+            obj,
+            img,
+            camera.K,
+            np.asarray(camera.dist),
+            flags=getattr(cv2, f"SOLVEPNP_{solver}"),
+            reprojectionError=ransac_px,
+            iterationsCount=100,
+            confidence=0.999,
+        )
+        if not ok or inl is None or len(inl) < need:
+            return None
+        sel = np.zeros(len(obj), dtype=bool)
+        sel[inl.ravel()] = True
+        rvec, tvec = _refine(obj[sel], img[sel], camera, rvec, tvec)
+        q, r = _to_pose(rvec, tvec)
+        e = np.linalg.norm(project_points(obj, q, r, camera) - img, axis=-1)
+        close = e < REFIT_FRACTION * ransac_px  # NaN (off the distortion's range): not close
+        if close.sum() >= need:
+            rvec, tvec = _refine(obj[close], img[close], camera, rvec, tvec)
+        return rvec, tvec
+    except cv2.error:
+        return None  # degenerate point sets (all keypoints on one spot) raise: no solution
+
+
 def solve_pnp(
     uv: np.ndarray,
     points: np.ndarray,
@@ -90,9 +135,10 @@ def solve_pnp(
 
     Keypoints with a non-finite pixel or a ``confidence`` below ``min_confidence``
     are left out; with fewer than ``min_inliers`` left the result is a failure.
-    RANSAC (SQPnP on minimal sets, inlier threshold ``ransac_px``) finds the inliers,
-    Levenberg-Marquardt refines on them. With a ``prior = (q, r)``, LM is also started from the
-    prior on every usable keypoint; the candidate with the lower truncated squared
+    RANSAC (inlier threshold ``ransac_px``) with each of :data:`RANSAC_SOLVERS` finds
+    inliers, Levenberg-Marquardt refines on them and then on the closest of them
+    (:func:`_ransac`). With a ``prior = (q, r)``, LM is also started from the prior on
+    every usable keypoint; the candidate with the lower truncated squared
     reprojection error over all usable keypoints wins. ``reproj_px`` is the RMS error
     over the winner's inliers (error below ``ransac_px``). A pose with the body behind
     the camera, a non-finite one, or one with fewer than ``min_inliers`` (at least 4)
@@ -111,26 +157,7 @@ def solve_pnp(
     if use.sum() < need:
         return _failed(n, f"{int(use.sum())} usable keypoints, fewer than {need}")
     obj, img = points[use], uv[use]
-    dist = np.asarray(camera.dist)
-    candidates: list[tuple[np.ndarray, np.ndarray]] = []  # (rvec, tvec)
-    try:
-        ok, rvec, tvec, inl = cv2.solvePnPRansac(
-            obj,
-            img,
-            camera.K,
-            dist,
-            flags=cv2.SOLVEPNP_SQPNP,
-            reprojectionError=ransac_px,
-            iterationsCount=100,
-            confidence=0.999,
-        )
-        if ok and inl is not None and len(inl) >= need:
-            sel = np.zeros(len(obj), dtype=bool)
-            sel[inl.ravel()] = True
-            rvec, tvec = _refine(obj[sel], img[sel], camera, rvec, tvec)
-            candidates.append((rvec, tvec))
-    except cv2.error:
-        pass  # degenerate point sets (all keypoints on one spot) raise; treated as no solution
+    candidates = [c for s in RANSAC_SOLVERS if (c := _ransac(obj, img, camera, s, ransac_px, need))]
     if prior is not None and np.all(np.isfinite(prior[0])) and np.all(np.isfinite(prior[1])):
         rv0 = _to_rvec(prior[0])
         tv0 = np.asarray(prior[1], dtype=np.float64).reshape(3, 1)

@@ -69,6 +69,24 @@ def test_one_gross_outlier_is_rejected() -> None:
         assert float(angle_between(res.q, qi)) < 1e-5
 
 
+def test_keypoints_near_the_threshold_are_left_out_of_the_final_fit() -> None:
+    """Two keypoints off by 0.9 of the inlier threshold are inliers, but the pose is
+    refitted on the exact ones: it is exact, where a fit on all inliers is not."""
+    from satpose.geometry.pnp import REFIT_FRACTION
+
+    cam = Camera.speed()
+    rng = np.random.default_rng(6)
+    q, r = _random_poses(10, rng, cam)
+    assert REFIT_FRACTION < 0.9
+    for qi, ri in zip(q, r, strict=True):
+        uv = project_points(KEYPOINTS, qi, ri, cam)
+        uv[[2, 9]] += 0.9 * 8.0 * np.array([[0.6, 0.8], [-0.8, 0.6]])
+        res = solve_pnp(uv, KEYPOINTS, cam, ransac_px=8.0)
+        assert res.ok and res.inliers.all()  # still inliers of the threshold
+        assert float(angle_between(res.q, qi)) < 1e-6
+        assert np.allclose(res.r, ri, atol=1e-6)
+
+
 def test_prior_wins_when_ransac_candidates_are_worse() -> None:
     cam = Camera.speed()
     q, r = _random_poses(1, np.random.default_rng(3), cam)
