@@ -25,6 +25,7 @@ and is shipped with another run's detector (``python -m satpose.zoo.ship RUN NAM
     python -m satpose.training.crop_pretrain train KP_RUN --crops CROPS --val VAL --steps 13000
     python -m satpose.training.crop_pretrain train RUN --phase transformer --init KP_RUN \\
         --crops CROPS --val VAL --steps 3000
+    python -m satpose.training.crop_pretrain mine CROPS KP_RUN HARD   # hard crops x3
 """
 
 from __future__ import annotations
@@ -43,6 +44,7 @@ from satpose.training.crops import (
     augment_crop,
     cut_shards,
     load_val,
+    mine_shards,
     render_shards,
     score,
 )
@@ -255,6 +257,13 @@ def main(argv: list[str] | None = None) -> int:
     c.add_argument("--limit", type=int, default=None, help="the split's first N images only")
     c.add_argument("--shard", type=int, default=1000)
     c.add_argument("--crop", type=int, default=128, help="crop side in pixels")
+    m = sub.add_parser("mine", help="a pool of the shards and more copies of their hard crops")
+    m.add_argument("crops", type=Path)
+    m.add_argument("run", type=Path, help="the keypoint run that tells hard crops")
+    m.add_argument("out", type=Path)
+    m.add_argument("--copies", type=int, default=2, help="more copies of each hard crop")
+    m.add_argument("--max-px", type=float, default=4.0, help="a good keypoint's error")
+    m.add_argument("--min-good", type=int, default=6, help="fewer good keypoints: hard")
     t = sub.add_parser("train", help="train (or go on training) a run on the shards")
     t.add_argument("run", type=Path)
     t.add_argument("--crops", type=Path, required=True)
@@ -287,7 +296,12 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     import torch
 
-    torch.set_num_threads(a.threads)
+    torch.set_num_threads(getattr(a, "threads", 1))
+    if a.cmd == "mine":
+        kw = dict(copies=a.copies, max_px=a.max_px, min_good=a.min_good, on_shard=print)
+        n, hard = mine_shards(a.crops, a.run, a.out, **kw)
+        print(f"{hard} of {n} crops hard ({hard / max(n, 1):.1%}), {a.copies} more copies each")
+        return 0
     kw = dict(steps=a.steps, phase=a.phase, init=a.init, minutes=a.minutes, batch=a.batch)
     train(a.run, a.crops, a.val, lr=a.lr, eval_every=a.eval_every, **kw)
     return 0

@@ -16,12 +16,18 @@ import numpy as np
 SHARD = "shard_{seed}_{start:07d}.npz"
 
 
-def _save_shard(path: Path, rec: dict, cam, size: tuple[int, int], on_shard) -> None:
-    """Write one shard whole (a temporary name, then renamed: a reader never sees half
-    of one) with its camera ``(fx, fy, cx, cy, width, height)``; then ``on_shard(path)``."""
+def _write_npz(path: Path, rec: dict) -> None:
+    """Write one shard whole: a temporary name, then renamed (a reader never sees half
+    of one)."""
     tmp = path.with_suffix(".tmp.npz")
-    np.savez(tmp, **rec, camera=np.array([cam.fx, cam.fy, cam.cx, cam.cy, *size]))
+    np.savez(tmp, **rec)
     tmp.rename(path)
+
+
+def _save_shard(path: Path, rec: dict, cam, size: tuple[int, int], on_shard) -> None:
+    """Write one shard (:func:`_write_npz`) with its camera ``(fx, fy, cx, cy, width,
+    height)``; then ``on_shard(path)``."""
+    _write_npz(path, rec | {"camera": np.array([cam.fx, cam.fy, cam.cx, cam.cy, *size])})
     if on_shard is not None:
         on_shard(path)
 
@@ -269,3 +275,78 @@ def score(net, val: dict, batch: int = 100, settings=None) -> dict:
             f"val_{method}_median_t_rel": float(np.median(e_t)),
         }
     return row
+
+
+def keypoint_net(run: Path):
+    """``run``'s pose network with its keypoint head alone, in eval mode."""
+    from satpose.model import create_pose_net
+    from satpose.model.config import PoseNetConfig
+    from satpose.model.weights import load_state_dict_checked, load_weights
+
+    path = Path(run) / "pose.safetensors"
+    state, config = load_weights(path, kind="pose")
+    net = create_pose_net(PoseNetConfig(**{**config, "heads": ["keypoints"]})).eval()
+    load_state_dict_checked(net, state, path, optional=("translation", "orientation"))
+    return net
+
+
+def good_keypoints(net, images: np.ndarray, kp: np.ndarray, max_px: float) -> np.ndarray:
+    """How many of each crop's keypoints the keypoint network ``net`` (no test-time
+    aids) puts within ``max_px`` crop pixels of ``kp`` (keypoints outside the crop
+    never count): ``(N,)`` for crops ``images (N, s, s)`` uint8."""
+    import torch
+
+    from satpose.model.heatmaps import decode_heatmaps
+
+    with torch.no_grad():
+        maps = [
+            net(torch.from_numpy(images[i : i + 100, None] / np.float32(255)))["heatmaps"]
+            for i in range(0, len(images), 100)
+        ]
+    uv, _ = decode_heatmaps(torch.cat(maps).numpy(), net.heatmap_stride)
+    s = images.shape[1]
+    inside = ((kp >= 0) & (kp <= s - 1)).all(-1)
+    return (inside & (np.linalg.norm(uv - kp, axis=-1) <= max_px)).sum(1)
+
+
+def mine_shards(
+    pool: Path,
+    run: Path,
+    out: Path,
+    *,
+    copies: int = 2,
+    max_px: float = 4.0,
+    min_good: int = 6,
+    on_shard=None,
+) -> tuple[int, int]:
+    """Hard-example mining: a pool ``out`` of every shard of ``pool`` (linked, not
+    copied) and ``copies`` more copies of its hard crops, those with fewer than
+    ``min_good`` keypoints within ``max_px`` crop pixels (:func:`good_keypoints` with
+    ``run``'s network): too few for a PnP pose where the pipeline asks for 6 inliers
+    within 4 crop pixels. Returns ``(crops, hard crops)`` of the shards mined now;
+    shards already mined are kept."""
+    from satpose.errors import SatposeError
+
+    pool, out = Path(pool), Path(out)
+    if out.resolve() == pool.resolve():
+        raise SatposeError(f"{out}: the mined pool must be another folder than {pool}")
+    out.mkdir(parents=True, exist_ok=True)
+    net, n, n_hard = None, 0, 0
+    for src in sorted(p for p in pool.glob("shard_*.npz") if ".tmp" not in p.name):
+        if not (out / src.name).exists():
+            (out / src.name).symlink_to(src.resolve())
+        tag = src.stem.removeprefix("shard_")
+        named = [out / f"shard_hard{c}_{tag}.npz" for c in range(copies)]
+        if all(p.exists() for p in named):
+            continue
+        net = net or keypoint_net(run)
+        with np.load(src) as z:
+            rec = {k: z[k] for k in z.files}
+        hard = good_keypoints(net, rec["images"], rec["kp"], max_px) < min_good
+        n, n_hard = n + len(hard), n_hard + int(hard.sum())
+        part = {k: (v if k == "camera" else v[hard]) for k, v in rec.items()}
+        for path in named:
+            _write_npz(path, part)
+        if on_shard is not None:
+            on_shard(named[-1])
+    return n, n_hard

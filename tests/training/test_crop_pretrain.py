@@ -156,3 +156,31 @@ def test_training_takes_the_crop_size_from_the_crops_and_starts_from_init(tmp_pa
     assert len(params) == len(list(net.parameters()))
     for k, v in net.state_dict().items():
         assert torch.equal(v, saved[k]), k
+
+
+def test_mining_adds_copies_of_the_crops_whose_keypoints_are_off(tmp_path):
+    from satpose.errors import SatposeError
+
+    ck.render_shards(tmp_path / "pool", seed=3, n=6, shard=3, crop=48)
+    run = tmp_path / "run"
+    cp.train(run, tmp_path / "pool", tmp_path / "pool", steps=1, batch=2, eval_every=1)
+    net = ck.keypoint_net(run)
+    pool = ck.ShardPool(tmp_path / "pool")
+    good = ck.good_keypoints(net, pool.images, pool.kp, max_px=10.0)
+    inside = ((pool.kp >= 0) & (pool.kp <= 47)).all(-1).sum(1)
+    assert (good <= inside).all()  # a keypoint off the crop is never good
+    assert (ck.good_keypoints(net, pool.images, pool.kp, max_px=1e9) == inside).all()
+    min_good = int(np.median(good)) + 1  # at least half of the crops hard
+    n, n_hard = ck.mine_shards(
+        tmp_path / "pool", run, tmp_path / "hard", max_px=10.0, min_good=min_good
+    )
+    hard = good < min_good
+    assert (n, n_hard) == (6, int(hard.sum()))
+    mined = ck.ShardPool(tmp_path / "hard")
+    assert len(mined) == 6 + 2 * int(hard.sum())  # the pool, and two more of each hard crop
+    # the links sort before the copies: shard by shard, then copy by copy
+    assert np.array_equal(mined.images[6:], np.concatenate([pool.images[hard]] * 2))
+    assert np.array_equal(mined.kp[6:], np.concatenate([pool.kp[hard]] * 2))
+    assert ck.mine_shards(tmp_path / "pool", run, tmp_path / "hard") == (0, 0)  # kept
+    with pytest.raises(SatposeError, match="another folder"):
+        ck.mine_shards(tmp_path / "pool", run, tmp_path / "pool")
