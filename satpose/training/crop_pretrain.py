@@ -95,9 +95,28 @@ def _write_records(run: Path, cfg, camera: np.ndarray) -> None:
     atomic_write_text(run / "config.yaml", cfg.to_yaml())
 
 
-def _network(phase: str, cfg, init: Path | None):
+def _start_head(net, head: str, source: Path) -> None:
+    """Put the ``head`` modules' weights of ``source`` (a run folder) into ``net``: a
+    phase 2 started from another run's trained head (SatposeError when it has none or
+    they do not fit)."""
+    import torch
+
+    from satpose.model.weights import load_weights
+
+    path = Path(source) / "pose.safetensors"
+    prefixes = tuple(m + "." for m in net.HEAD_MODULES[head])
+    state = {k: v for k, v in load_weights(path, kind="pose")[0].items() if k.startswith(prefixes)}
+    own = {k: v for k, v in net.state_dict().items() if k.startswith(prefixes)}
+    if state.keys() != own.keys() or any(state[k].shape != own[k].shape for k in own):
+        raise SatposeError(f"{path}: no {head} head that fits this network")
+    with torch.no_grad():
+        net.load_state_dict(state, strict=False)
+
+
+def _network(phase: str, cfg, init: Path | None, head_from: Path | None = None):
     """The phase's network, its trained parameters, and a function that puts it in
-    training mode (the frozen modules of phase 2 keep their BatchNorm statistics)."""
+    training mode (the frozen modules of phase 2 keep their BatchNorm statistics);
+    ``head_from``: a run whose trained head phase 2 starts from."""
     import torch
 
     from satpose.model import create_pose_net
@@ -113,6 +132,8 @@ def _network(phase: str, cfg, init: Path | None):
         return net, list(net.parameters()), net.train
     if init is None:
         raise ValueError(f"phase {phase!r} starts from a keypoint run: give init")
+    if head_from is not None:
+        _start_head(net, head, head_from)
     trained = [getattr(net, m) for m in net.HEAD_MODULES[head]]
     net.requires_grad_(False)
     for m in trained:
@@ -167,6 +188,7 @@ def train(
     steps: int,
     phase: str = "keypoints",
     init: Path | None = None,
+    head_from: Path | None = None,
     minutes: float | None = None,
     batch: int = 32,
     lr: float = 2e-3,
@@ -189,7 +211,7 @@ def train(
         raise SatposeError(f"{val_dir}: {val['images'].shape[1]} px crops, not {size} like {crops}")
     run.mkdir(parents=True, exist_ok=True)
     cfg = _config(phase, size)
-    net, params, train_mode = _network(phase, cfg, init)
+    net, params, train_mode = _network(phase, cfg, init, head_from)
     opt = torch.optim.AdamW(params, lr, weight_decay=1e-4)
 
     def factor(s: int) -> float:  # linear warm-up, then a cosine down to 2 %
@@ -276,6 +298,11 @@ def main(argv: list[str] | None = None) -> int:
         help="a run to start from (phase transformer: the keypoint run, required; phase "
         "keypoints: a fine-tune, e.g. at another crop size)",
     )
+    t.add_argument(
+        "--head-from",
+        type=Path,
+        help="phase transformer: start its head from this run's (default: --init's, if any)",
+    )
     t.add_argument("--minutes", type=float, default=None, help="of this call")
     t.add_argument("--batch", type=int, default=32)
     t.add_argument("--lr", type=float, default=2e-3)
@@ -303,6 +330,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{hard} of {n} crops hard ({hard / max(n, 1):.1%}), {a.copies} more copies each")
         return 0
     kw = dict(steps=a.steps, phase=a.phase, init=a.init, minutes=a.minutes, batch=a.batch)
+    kw["head_from"] = a.head_from
     train(a.run, a.crops, a.val, lr=a.lr, eval_every=a.eval_every, **kw)
     return 0
 

@@ -184,3 +184,26 @@ def test_mining_adds_copies_of_the_crops_whose_keypoints_are_off(tmp_path):
     assert ck.mine_shards(tmp_path / "pool", run, tmp_path / "hard") == (0, 0)  # kept
     with pytest.raises(SatposeError, match="another folder"):
         ck.mine_shards(tmp_path / "pool", run, tmp_path / "pool")
+
+
+def test_phase_2_starts_its_head_from_another_run(tmp_path):
+    from satpose.errors import SatposeError
+    from satpose.model.weights import load_weights
+
+    ck.render_shards(tmp_path / "c", seed=4, n=4, shard=4, crop=48)
+    kw = dict(steps=1, batch=2, eval_every=1)
+    cp.train(tmp_path / "kp", tmp_path / "c", tmp_path / "c", **kw)
+    cp.train(tmp_path / "tq", tmp_path / "c", tmp_path / "c", phase="transformer",
+             init=tmp_path / "kp", **kw)  # fmt: skip
+    cfg = cp._config("transformer", 48)
+    net, _, _ = cp._network("transformer", cfg, tmp_path / "kp", head_from=tmp_path / "tq")
+    kp = load_weights(tmp_path / "kp" / "pose.safetensors", kind="pose")[0]
+    tq = load_weights(tmp_path / "tq" / "pose.safetensors", kind="pose")[0]
+    own = net.state_dict()
+    heads = [k for k in own if k.startswith(("translation.", "orientation."))]
+    assert heads and all(torch.equal(own[k], tq[k]) for k in heads)  # the head from tq
+    assert all(torch.equal(own[k], v) for k, v in kp.items())  # the rest from kp
+    fresh, _, _ = cp._network("transformer", cfg, tmp_path / "kp")
+    assert not all(torch.equal(fresh.state_dict()[k], tq[k]) for k in heads)
+    with pytest.raises(SatposeError, match="no transformer head"):
+        cp._network("transformer", cfg, tmp_path / "kp", head_from=tmp_path / "kp")
