@@ -267,7 +267,7 @@ def resolve_config(
     """Preset, then ``defaults`` (dotted keys that replace the preset's values but
     yield to the file's and the overrides', e.g. the sizes of the weights a fine-tune
     starts from), deep-merged with ``config_file``, then ``overrides`` (dotted keys)."""
-    d = load_preset(preset).to_dict() if defaults else preset_dict(preset)
+    d = load_preset(preset).to_dict()  # every key, so that ``defaults`` can set any
     for k, v in (defaults or {}).items():
         _set_dotted(d, k, v)
     source = f"preset {preset}"

@@ -19,10 +19,12 @@ from satpose.geometry.projection import project_points
 from satpose.geometry.quaternion import matrix_from_quat, quat_from_matrix
 
 MIN_POINTS = 4
-#: RANSAC's minimal solvers, one candidate each: SQPnP on samples of 5 and AP3P on
-#: samples of 4 (with 6 good keypoints of 11, a 4-point sample is all good 3.5 times as
-#: often). Each candidate is refitted on the keypoints within ``REFIT_FRACTION`` of the
-#: inlier threshold. On the 160-px model shipped before (700 test images of four
+#: ``solvePnPRansac``'s flags, one candidate each. OpenCV's RANSAC solves samples of 5
+#: with EPnP for any flag but P3P/AP3P and then the inliers with the flag's solver
+#: (SQPnP); with AP3P it solves samples of 4 with AP3P, then the inliers with EPnP.
+#: With 6 good keypoints of 11, a 4-point sample is all good 3.5 times as often. Each
+#: candidate is refitted on the keypoints within ``REFIT_FRACTION`` of the inlier
+#: threshold. On the 160-px model shipped before (700 test images of four
 #: seeds) the two together took the median rotation error from 1.93-2.12 to 1.64-1.92
 #: deg, the median relative translation error from 0.82-1.03 % to 0.69-0.77 %, and the
 #: images without a PnP pose from 68 to 57, with as many flips (37); SQPnP alone with

@@ -99,8 +99,6 @@ def _start_head(net, head: str, source: Path) -> None:
     """Put the ``head`` modules' weights of ``source`` (a run folder) into ``net``: a
     phase 2 started from another run's trained head (SatposeError when it has none or
     they do not fit)."""
-    import torch
-
     from satpose.model.weights import load_weights
 
     path = Path(source) / "pose.safetensors"
@@ -109,8 +107,7 @@ def _start_head(net, head: str, source: Path) -> None:
     own = {k: v for k, v in net.state_dict().items() if k.startswith(prefixes)}
     if state.keys() != own.keys() or any(state[k].shape != own[k].shape for k in own):
         raise SatposeError(f"{path}: no {head} head that fits this network")
-    with torch.no_grad():
-        net.load_state_dict(state, strict=False)
+    net.load_state_dict(state, strict=False)  # the head's keys alone, checked above
 
 
 def _network(phase: str, cfg, init: Path | None, head_from: Path | None = None):

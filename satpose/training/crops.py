@@ -234,11 +234,22 @@ def load_val(folder: Path) -> dict:
     return {k: getattr(pool, k) for k in ("images", "kp", "q", "r", "crop", "camera")}
 
 
+def _outputs(net, images: np.ndarray, batch: int = 100) -> dict[str, np.ndarray]:
+    """The network's outputs (numpy) on crops ``images (N, s, s)`` uint8, in batches."""
+    import torch
+
+    with torch.no_grad():
+        parts = [
+            net(torch.from_numpy(images[i : i + batch, None] / np.float32(255)))
+            for i in range(0, len(images), batch)
+        ]
+    return {k: torch.cat([p[k] for p in parts]).numpy() for k in parts[0]}
+
+
 def score(net, val: dict, batch: int = 100, settings=None) -> dict:
     """Keypoint error (crop pixels) and each method's pose, decoded as the pipeline does
     (:func:`~satpose.inference.decode.decode_outputs`), on validation crops; a pose
     that is not found counts as 180 deg and 100 %."""
-    import torch
 
     from satpose.geometry import Camera, CropTransform
     from satpose.inference.decode import decode_outputs
@@ -249,12 +260,7 @@ def score(net, val: dict, batch: int = 100, settings=None) -> dict:
     s = val["images"].shape[1]
     crops = [CropTransform(*c, s, s) for c in val["crop"]]
     net.eval()
-    with torch.no_grad():
-        parts = [
-            net(torch.from_numpy(val["images"][i : i + batch, None] / np.float32(255)))
-            for i in range(0, len(crops), batch)
-        ]
-    outputs = {k: torch.cat([p[k] for p in parts]).numpy() for k in parts[0]}
+    outputs = _outputs(net, val["images"], batch)
     dec = decode_outputs(outputs, crops, [cam] * len(crops), settings)
     row = {}
     if "keypoints" in dec:
@@ -286,7 +292,8 @@ def keypoint_net(run: Path):
     path = Path(run) / "pose.safetensors"
     state, config = load_weights(path, kind="pose")
     net = create_pose_net(PoseNetConfig(**{**config, "heads": ["keypoints"]})).eval()
-    load_state_dict_checked(net, state, path, optional=("translation", "orientation"))
+    heads = tuple(m for mods in net.HEAD_MODULES.values() for m in mods)
+    load_state_dict_checked(net, state, path, optional=heads)  # a transformer head dropped
     return net
 
 
@@ -294,16 +301,9 @@ def good_keypoints(net, images: np.ndarray, kp: np.ndarray, max_px: float) -> np
     """How many of each crop's keypoints the keypoint network ``net`` (no test-time
     aids) puts within ``max_px`` crop pixels of ``kp`` (keypoints outside the crop
     never count): ``(N,)`` for crops ``images (N, s, s)`` uint8."""
-    import torch
-
     from satpose.model.heatmaps import decode_heatmaps
 
-    with torch.no_grad():
-        maps = [
-            net(torch.from_numpy(images[i : i + 100, None] / np.float32(255)))["heatmaps"]
-            for i in range(0, len(images), 100)
-        ]
-    uv, _ = decode_heatmaps(torch.cat(maps).numpy(), net.heatmap_stride)
+    uv, _ = decode_heatmaps(_outputs(net, images)["heatmaps"], net.heatmap_stride)
     s = images.shape[1]
     inside = ((kp >= 0) & (kp <= s - 1)).all(-1)
     return (inside & (np.linalg.norm(uv - kp, axis=-1) <= max_px)).sum(1)
