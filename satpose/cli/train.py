@@ -90,6 +90,6 @@ def command(
     state = "finished" if res.finished else f"stopped ({res.stopped_by}); rerun to resume"
     typer.echo(
         f"{out}: {state} after {res.steps} steps; best validation SPEED score "
-        f"{res.best_score:.5f} (epoch {res.best_epoch + 1}); "
+        f"{res.best_score:.5f} ({res.best_label}); "
         f"{res.nonfinite_skipped} non-finite batches skipped"
     )

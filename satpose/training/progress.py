@@ -10,6 +10,9 @@ from typing import Any
 
 import torch
 
+#: the epoch of a fine-tune's validation before its first step (its starting weights)
+START_EPOCH = -1
+
 
 @dataclass
 class TrainResult:
@@ -24,6 +27,18 @@ class TrainResult:
     finished: bool = True
     stopped_by: str = ""  # "", "minutes" or "max_steps"
     models: dict[str, torch.nn.Module] = field(default_factory=dict, repr=False)  # final
+
+    @property
+    def best_label(self) -> str:
+        """Which validation kept the best weights, in words ("epoch 3", "the starting
+        weights" of a fine-tune that no epoch beat)."""
+        if not math.isfinite(self.best_score):
+            return "no validation"
+        return (
+            "the starting weights"
+            if self.best_epoch == START_EPOCH
+            else f"epoch {self.best_epoch + 1}"
+        )
 
 
 @dataclass

@@ -43,7 +43,7 @@ from satpose.training.distributed import (
     init_distributed,
 )
 from satpose.training.networks import LossHook, Networks, TrainingDiverged
-from satpose.training.progress import LossMeter, Progress, TrainResult
+from satpose.training.progress import START_EPOCH, LossMeter, Progress, TrainResult
 from satpose.training.run_folder import (
     CKPT_NAME,
     history_row,
@@ -199,6 +199,10 @@ class Trainer:
         if rt.fit_to_minutes and self.minutes is not None:
             self.fitter = BudgetFitter(self.minutes, self.t_start, self.total_steps, self.n_batches)
         self.last_row = self.prog.history[-1] if self.prog.history else {}
+        if self.cfg.weights and self.prog.step == 0 and not self.prog.history:
+            # a fine-tune is scored before its first step: it keeps the weights it
+            # started from unless a later validation beats them
+            self.validate(START_EPOCH, None)
         try:
             while self.prog.epoch < self.cfg.optim.epochs:
                 outcome, meter = self._run_epoch()
@@ -344,8 +348,9 @@ class Trainer:
 
     # ----------------------------------------------------------------------- validation, saving
 
-    def validate(self, epoch: int, meter: LossMeter) -> dict[str, Any]:
-        """Score the validation split, keep the best weights, append a history row."""
+    def validate(self, epoch: int, meter: LossMeter | None) -> dict[str, Any]:
+        """Score the validation split, keep the best weights, append a history row
+        (without ``meter``, before any training: no losses)."""
         self.nets.sync_buffers(self.info)  # BatchNorm statistics: rank 0's everywhere
         t_val = time.monotonic()
         cfg, sp = self.cfg, self.splits
@@ -367,7 +372,8 @@ class Trainer:
         if kinds and self.info.is_main:
             nets.save_weights(self.out, cfg, tuple(kinds))
         elapsed = round(self._seconds(), 1)
-        row = history_row(epoch, p.step, nets.lr, meter.means(), p.nonfinite_skipped, summ, elapsed)
+        losses = meter.means() if meter is not None else [math.nan] * 3
+        row = history_row(epoch, p.step, nets.lr, losses, p.nonfinite_skipped, summ, elapsed)
         p.history.append(row)
         self.last_row = row
         if self.info.is_main:

@@ -188,7 +188,7 @@ def _train(
     configure_process(cfg)
     res = train(data, run, cfg, minutes=minutes, resume=True, progress=progress)
     echo(f"      best validation SPEED score {res.best_score:.4f} "
-         f"(epoch {res.best_epoch + 1}, {res.steps} steps)")  # fmt: skip
+         f"({res.best_label}, {res.steps} steps)")  # fmt: skip
 
 
 def run_demo(

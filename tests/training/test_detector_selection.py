@@ -4,6 +4,7 @@ the SPEED score."""
 from __future__ import annotations
 
 import csv
+import math
 
 import numpy as np
 import pytest
@@ -35,3 +36,43 @@ def test_each_network_is_kept_at_its_own_best_validation(tmp_path, tiny_config):
         final = state[kind]
         same = all(torch.equal(saved[k], final[k]) for k in saved)
         assert same == (best == len(rows) - 1), (kind, iou, score)
+
+
+@pytest.mark.parametrize("start_best", [True, False])
+def test_a_fine_tune_keeps_its_starting_weights_unless_an_epoch_beats_them(
+    tmp_path, tiny_config, tiny_run, monkeypatch, start_best
+):
+    import torch
+
+    from satpose.model.weights import load_weights
+    from satpose.training import trainer
+    from satpose.training.api import train
+
+    data, start = tiny_run
+    # validation scripted (the start's score, then each epoch's), the rest as measured
+    scores = [0.1, 0.5, 0.3] if start_best else [0.9, 0.5, 0.3]
+    ious = [0.9, 0.2, 0.3] if start_best else [0.1, 0.2, 0.3]
+    real = trainer.evaluate_labels
+
+    def scripted(*args, **kwargs):
+        summ, per = real(*args, **kwargs)
+        t2 = {**summ["table2"], "mean_iou": ious.pop(0)}
+        return {**summ, "speed_score": scores.pop(0), "table2": t2}, per
+
+    monkeypatch.setattr(trainer, "evaluate_labels", scripted)
+    run = tmp_path / "ft"
+    cfg = tiny_config(**{"optim.epochs": 2, "optim.lr": 3e-3, "weights": str(start)})
+    res = train(data, run, cfg, progress=False)
+    assert not scores and not ious  # validated before the first step and after each epoch
+    rows = list(csv.DictReader((run / "history.csv").open()))
+    assert [(int(r["epoch"]), int(r["step"]) == 0) for r in rows] == [
+        (-1, True),
+        (0, False),
+        (1, False),
+    ]
+    assert math.isnan(float(rows[0]["loss"]))  # no training yet
+    assert res.best_label == ("the starting weights" if start_best else "epoch 2")
+    for kind in ("pose", "detector"):
+        a, _ = load_weights(start / f"{kind}.safetensors", kind=kind)
+        b, _ = load_weights(run / f"{kind}.safetensors", kind=kind)
+        assert all(torch.equal(a[k], b[k]) for k in a) == start_best, kind
