@@ -186,7 +186,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from satpose.config import load_preset
     from satpose.evaluation.evaluate import evaluate_run
-    from satpose.workflows.demo import FINE_TUNE
+    from satpose.workflows.demo import fine_tune_overrides
     from satpose.zoo import shipped_models
 
     args.out.mkdir(parents=True, exist_ok=True)
@@ -200,7 +200,7 @@ def main(argv: list[str] | None = None) -> int:
         report["shipped"] = {"summary": ev.summary}
         print_table(f"shipped model {args.shipped}, no training", method_rows(ev.summary))
         if args.minutes > 0:
-            tune = {**FINE_TUNE, "weights": args.shipped}  # as the demo fine-tunes
+            tune = fine_tune_overrides(args.shipped)  # as the demo fine-tunes
             r = train_and_score(args, data, "finetune", tune, args.minutes)
             report["finetune"] = r
             title = f"fine-tuned from {args.shipped} for {args.minutes:g} min ({r['steps']} steps)"

@@ -36,12 +36,15 @@ class DemoSize:
     overrides: dict = field(default_factory=dict)
 
 
-#: Overrides of ``quick`` for a fine-tune from a shipped model: the pose network on
-#: every step, at a tenth of the preset's learning rates, the detector's at a twentieth
-#: (a fine-tune of an early tango-quick on the demo's 640x400 renders at the preset's rates
-#: went from 6.7 to 12.8 deg median validation rotation error in its second epoch and
-#: lost 0.03 IoU; with these its 8 epochs stayed at 6.6-10.5 deg and 0.827-0.842 IoU)
-FINE_TUNE = {"optim.pose_every": 1, "optim.lr": 1e-4, "optim.detector_lr": 2e-4}
+#: Overrides of ``quick`` for a fine-tune from a shipped model: the detector alone, at a
+#: twentieth of the preset's learning rate; the pose network is kept as shipped. (At the
+#: preset's rates an early tango-quick's pose went from 6.7 to 12.8 deg median validation
+#: rotation error in its second epoch and lost 0.03 IoU. The shipped pose network learnt
+#: from 72,000 crops and more; 15 minutes on the demo's 2,000 renders, on every step at a
+#: tenth of the preset's rate, only moved its test errors by the noise of the
+#: validation that picks the epoch: two runs gave 1.73 and 1.87 deg, 5 and 9 % over
+#: 90 deg, against 1.72 deg and 6 % for the shipped model on the same 100 images.)
+FINE_TUNE = {"optim.pose_every": 0, "optim.detector_lr": 2e-4}
 
 FULL = DemoSize("full", n_train=2000, n_test=100, size=(640, 400), max_train_minutes=15.0)
 #: Seconds, for the tests: tiny networks, a few steps.
@@ -162,6 +165,15 @@ def start_weights(size: DemoSize, from_scratch: bool) -> str | None:
     return SHIPPED if SHIPPED in {m.name for m in shipped_models()} else None
 
 
+def fine_tune_overrides(weights: str) -> dict:
+    """Overrides of ``quick`` for the demo's fine-tune of ``weights``: :data:`FINE_TUNE`,
+    the sizes the weights were trained at (:func:`satpose.zoo.weights_sizes`) and the
+    weights."""
+    from satpose.zoo import weights_sizes
+
+    return {**FINE_TUNE, **weights_sizes(weights), "weights": weights}
+
+
 def _train(
     data: Path,
     run: Path,
@@ -176,14 +188,13 @@ def _train(
     from satpose.config import apply_overrides, load_preset
     from satpose.training.api import train
     from satpose.training.runtime import configure_process
-    from satpose.zoo import weights_sizes
 
     if _run_finished(run):
         echo(f"[2/4] training already finished in {run}")
         return
-    tune = {**FINE_TUNE, **weights_sizes(weights)} if weights else {}
-    cfg = apply_overrides(load_preset("quick"), {**size.overrides, **tune, "weights": weights})
-    start = f"fine-tuning {weights}" if weights else "training from random weights"
+    tune = fine_tune_overrides(weights) if weights else {"weights": None}
+    cfg = apply_overrides(load_preset("quick"), {**size.overrides, **tune})
+    start = f"fine-tuning {weights}'s detector" if weights else "training from random weights"
     echo(f"[2/4] {start}: the quick preset for at most {minutes:.1f} min into {run}")
     configure_process(cfg)
     res = train(data, run, cfg, minutes=minutes, resume=True, progress=progress)
@@ -200,8 +211,9 @@ def run_demo(
 ) -> DemoResult:
     """Run (or resume) the demo in ``out``; returns Table II metrics and the report path.
 
-    Training fine-tunes the shipped ``tango-quick`` model when it is installed (unless
-    ``from_scratch``), else starts from random weights."""
+    Training fine-tunes the detector of the shipped ``tango-quick`` model when it is
+    installed, its pose network kept as shipped (:data:`FINE_TUNE`; unless
+    ``from_scratch``), else trains both from random weights."""
     from satpose.report.report import build_report, table2_text
 
     size = TINY if tiny else FULL

@@ -147,3 +147,11 @@ def test_a_fine_tune_keeps_the_sizes_of_its_weights_unless_told_otherwise(tmp_pa
     assert list(cfg.model.pose.input_size) == [96, 96]
     with pytest.raises(SatposeError, match="no such run folder"):
         zoo.weights_sizes(tmp_path / "nothing")
+
+    # the demo's (and bench_accuracy's) fine-tune: the detector alone, at the weights' sizes
+    from satpose.config import apply_overrides
+    from satpose.workflows.demo import fine_tune_overrides
+
+    cfg = apply_overrides(load_preset("quick"), fine_tune_overrides(str(run)))
+    assert list(cfg.model.pose.input_size) == [96, 96] and cfg.model.detector.refine_scale == 1.3
+    assert cfg.optim.pose_every == 0 and cfg.weights == str(run)
