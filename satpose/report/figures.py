@@ -259,6 +259,8 @@ def fig_training_curves(history: dict[str, np.ndarray]) -> Figure:
     n = len(next(iter(history.values()))) if history else 0
     x = history[x_name] if x_name else np.arange(n)
     skip = {x_name, "time", "time_s", "seconds", "wall_s", "lr"}
+    # a column without a finite value (the pose loss of a detector-only run) has nothing to plot
+    skip |= {k for k, v in history.items() if not np.isfinite(np.asarray(v, float)).any()}
     losses = [k for k in history if "loss" in k and k not in skip]
     others = [k for k in history if k not in skip and k not in losses]
     panels = [losses] if losses else []

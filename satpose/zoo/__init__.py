@@ -66,15 +66,18 @@ def resolve_run(run: Path | str) -> Path:
 
 def weights_sizes(source: Path | str) -> dict:
     """Dotted config keys that keep the sizes a run's or shipped model's networks were
-    trained at (pose-network input, detector refinement window) in a fine-tune of them:
-    ``tango-quick``'s pose network was trained on 160-px crops, the quick preset's are
-    128, and a network fine-tuned at another size than its own starts worse."""
+    trained at and chosen with (the networks' inputs, the detector's refinement window
+    and passes) in a fine-tune of them: ``tango-quick``'s pose network was trained on
+    160-px crops, the quick preset's are 128, and a network fine-tuned at another size
+    than its own starts worse; its detector runs one refinement pass, the preset's two."""
     from satpose.config import load_config
 
     model = load_config(resolve_run(source) / "config.yaml").model
     return {
         "model.pose.input_size": list(model.pose.input_size),
+        "model.detector.input_size": list(model.detector.input_size),
         "model.detector.refine_scale": model.detector.refine_scale,
+        "model.detector.refine_passes": model.detector.refine_passes,
     }
 
 

@@ -337,3 +337,23 @@ def test_a_trial_run_finds_its_study_and_shows_the_optimum(tmp_path):
     sec = tuning_section(study, run)
     assert "trial 0003" in sec.text and "0.0012" in sec.text
     assert sec.table[0] == ("trial", "state", "optim.lr", "score")
+
+
+def test_training_curves_leave_out_columns_without_a_finite_value():
+    import warnings
+
+    nan = np.nan
+    history = {
+        "epoch": np.array([-1.0, 0.0, 1.0]),
+        "loss": np.array([nan, 0.5, 0.4]),
+        "pose_loss": np.array([nan, nan, nan]),  # a detector-only run's
+        "val_mean_iou": np.array([0.8, 0.82, 0.85]),
+    }
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # numpy's all-NaN warning would fail here
+        fig = F.fig_training_curves(history)
+    labels = [
+        t.get_text() for ax in fig.axes if ax.get_legend() for t in ax.get_legend().get_texts()
+    ]
+    titles = [ax.get_title() for ax in fig.axes]
+    assert labels == ["loss"] and titles == ["losses", "val_mean_iou"]

@@ -131,9 +131,16 @@ def test_a_fine_tune_keeps_the_sizes_of_its_weights_unless_told_otherwise(tmp_pa
     own = load_preset("quick").to_dict()
     own["model"]["pose"]["input_size"] = [96, 96]
     own["model"]["detector"]["refine_scale"] = 1.3
+    own["model"]["detector"]["refine_passes"] = 1
+    own["model"]["detector"]["input_size"] = [64, 96]
     (run / "config.yaml").write_text(json.dumps(own))  # YAML reads JSON
     kept = zoo.weights_sizes(run)
-    assert kept == {"model.pose.input_size": [96, 96], "model.detector.refine_scale": 1.3}
+    assert kept == {
+        "model.pose.input_size": [96, 96],
+        "model.detector.input_size": [64, 96],
+        "model.detector.refine_scale": 1.3,
+        "model.detector.refine_passes": 1,
+    }
 
     cfg = resolve_config("quick", None, {}, defaults=kept)  # the weights' sizes, not the preset's
     assert list(cfg.model.pose.input_size) == [96, 96] and cfg.model.detector.refine_scale == 1.3
@@ -154,4 +161,5 @@ def test_a_fine_tune_keeps_the_sizes_of_its_weights_unless_told_otherwise(tmp_pa
 
     cfg = apply_overrides(load_preset("quick"), fine_tune_overrides(str(run)))
     assert list(cfg.model.pose.input_size) == [96, 96] and cfg.model.detector.refine_scale == 1.3
+    assert cfg.model.detector.refine_passes == 1 and list(cfg.model.detector.input_size) == [64, 96]
     assert cfg.optim.pose_every == 0 and cfg.weights == str(run)
