@@ -43,7 +43,8 @@ class DemoSize:
 #: from 72,000 crops and more; 15 minutes on the demo's 2,000 renders, on every step at a
 #: tenth of the preset's rate, only moved its test errors by the noise of the
 #: validation that picks the epoch: two runs gave 1.73 and 1.87 deg, 5 and 9 % over
-#: 90 deg, against 1.72 deg and 6 % for the shipped model on the same 100 images.)
+#: 90 deg, against 1.72 deg and 6 % for the shipped model on the same 100 images; their
+#: detectors ran two refinement passes, the shipped model's one.)
 FINE_TUNE = {"optim.pose_every": 0, "optim.detector_lr": 2e-4}
 
 FULL = DemoSize("full", n_train=2000, n_test=100, size=(640, 400), max_train_minutes=15.0)
