@@ -11,6 +11,11 @@ pkgs=(libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri)
 if [ "${1:-}" = "test" ]; then
   pkgs+=(postgresql chromium)
 fi
+# A bare Debian's python3 comes without its venv module (ensurepip): python3-venv.
+python=${PYTHON:-python3}
+if ! "$python" -c "import ensurepip, venv" 2>/dev/null; then
+  pkgs+=(python3 python3-venv)
+fi
 missing=()
 for p in "${pkgs[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
@@ -24,7 +29,6 @@ if [ ${#missing[@]} -gt 0 ]; then
 fi
 
 # Python environment. torch/torchvision are pinned in pyproject.toml.
-python=${PYTHON:-python3}
 if [ ! -x .venv/bin/python ]; then
   echo "creating .venv with $($python --version)"
   "$python" -m venv .venv
