@@ -118,6 +118,10 @@ class RuntimeConfig(_Strict):
     checkpoint_every: int = Field(200, ge=1)  # steps
     log_every: int = Field(10, ge=1)  # steps
     val_every: int = Field(1, ge=1)  # epochs
+    # a fine-tune (``weights``) replaces the weights it started from only where a
+    # one-sided paired t-test over the validation images gives a p-value at most this
+    # (satpose.training.selection); 1.0: any gain of the validation mean
+    fine_tune_p: float = Field(0.05, gt=0.0, le=1.0)
     threads: int | None = Field(None, ge=1)  # torch CPU threads (None: torch's default)
 
 

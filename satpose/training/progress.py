@@ -52,6 +52,10 @@ class Progress:
     best_score: float = math.inf
     best_epoch: int = -1
     best_iou: float = -math.inf  # the detector's: best validation mean IoU
+    # a fine-tune's validation of its starting weights, per image ("iou",
+    # "score_speed"; a measure left out where it was not finite): what a later
+    # validation must beat beyond noise to replace them (satpose.training.selection)
+    start_values: dict[str, list[float]] | None = None
     history: list[dict[str, Any]] = field(default_factory=list)
     end_step: int = 0  # where the schedule ends (lowered by runtime.fit_to_minutes)
     fitted: bool = False  # end_step was fitted to the time budget

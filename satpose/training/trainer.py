@@ -54,6 +54,7 @@ from satpose.training.run_folder import (
 )
 from satpose.training.runtime import resolve_device, seeded_rng
 from satpose.training.schedule import BudgetFitter
+from satpose.training.selection import replaces_start
 from satpose.training.splits import build_matcher, check_split_images, select_splits
 from satpose.training.torch_data import PoseTrainDataset
 
@@ -356,19 +357,24 @@ class Trainer:
         cfg, sp = self.cfg, self.splits
         nets = self.nets
         model = (nets.detector, nets.pose)
-        summ, _ = evaluate_labels(model, sp.val, sp.val_split, self.ds.camera, cfg, self.device)
+        summ, rows = evaluate_labels(model, sp.val, sp.val_split, self.ds.camera, cfg, self.device)
         if self.fitter is not None:
             self.fitter.add_validation(time.monotonic() - t_val)
         p, score, iou = self.prog, summ["speed_score"], summ["table2"]["mean_iou"]
+        score_ok = score is not None and math.isfinite(score)
+        iou_ok = iou is not None and math.isfinite(iou)
         kinds: list[str] = []
-        if score is not None and math.isfinite(score) and score < p.best_score:
+        if score_ok and score < p.best_score and self._real_gain(rows, "score_speed", epoch):
             p.best_score, p.best_epoch = float(score), epoch
             kinds += ["pose"] if iou is not None else ["pose", "detector"]
         # the detector is kept by its own measure: the pose network's score from random
         # weights says nothing about the boxes
-        if iou is not None and math.isfinite(iou) and iou > p.best_iou:
+        if iou_ok and iou > p.best_iou and self._real_gain(rows, "iou", epoch):
             p.best_iou = float(iou)
             kinds.append("detector")
+        if epoch == START_EPOCH:
+            ok = {"score_speed": score_ok, "iou": iou_ok}
+            p.start_values = {k: [float(r[k]) for r in rows] for k, v in ok.items() if v}
         if kinds and self.info.is_main:
             nets.save_weights(self.out, cfg, tuple(kinds))
         elapsed = round(self._seconds(), 1)
@@ -381,6 +387,26 @@ class Trainer:
             if self.writer is not None:
                 log_validation(self.writer, row, p.step)
         return row
+
+    def _real_gain(self, rows: list[dict[str, Any]], column: str, epoch: int) -> bool:
+        """Whether a validation that beats the kept weights' mean may replace them:
+        always, except in a fine-tune, whose starting weights go only for a gain
+        beyond the noise of the validation images (:mod:`satpose.training.selection`)."""
+        start = (self.prog.start_values or {}).get(column)
+        p_max = self.cfg.runtime.fine_tune_p
+        higher = column == "iou"
+        ok, pval = replaces_start(
+            [float(r[column]) for r in rows], start, higher_is_better=higher, p_max=p_max
+        )
+        if not ok and self.info.is_main:
+            what = "mean IoU" if higher else "SPEED score"
+            tqdm.write(
+                f"{self.out}: epoch {epoch + 1}'s validation {what} gains on the starting "
+                f"weights' by less than the noise of its {len(rows)} images (one-sided "
+                f"paired t-test p = {pval:.3f} > runtime.fine_tune_p = {p_max:g}): "
+                "the kept weights stay"
+            )
+        return ok
 
     def save(self, finished: bool = False) -> None:
         """``last.ckpt``: networks, optimiser, progress, RNG states (every rank checks

@@ -38,9 +38,18 @@ def test_each_network_is_kept_at_its_own_best_validation(tmp_path, tiny_config):
         assert same == (best == len(rows) - 1), (kind, iou, score)
 
 
-@pytest.mark.parametrize("start_best", [True, False])
+# (the start's mean, then each epoch's), per-image spread, fine_tune_p, what is kept
+FINE_TUNE_CASES = {
+    "the start is best": ([0.1, 0.5, 0.3], [0.9, 0.2, 0.3], 0.0, 0.05, "start"),
+    "an epoch gains on every image": ([0.9, 0.5, 0.3], [0.1, 0.2, 0.3], 0.0, 0.05, "epoch 2"),
+    "the gain is within noise": ([0.9, 0.5, 0.8], [0.1, 0.2, 0.15], 1.0, 0.05, "start"),
+    "any gain, as asked": ([0.9, 0.5, 0.8], [0.1, 0.2, 0.15], 1.0, 1.0, "epoch 1"),
+}
+
+
+@pytest.mark.parametrize("case", FINE_TUNE_CASES)
 def test_a_fine_tune_keeps_its_starting_weights_unless_an_epoch_beats_them(
-    tmp_path, tiny_config, tiny_run, monkeypatch, start_best
+    tmp_path, tiny_config, tiny_run, monkeypatch, case
 ):
     import torch
 
@@ -49,19 +58,38 @@ def test_a_fine_tune_keeps_its_starting_weights_unless_an_epoch_beats_them(
     from satpose.training.api import train
 
     data, start = tiny_run
-    # validation scripted (the start's score, then each epoch's), the rest as measured
-    scores = [0.1, 0.5, 0.3] if start_best else [0.9, 0.5, 0.3]
-    ious = [0.9, 0.2, 0.3] if start_best else [0.1, 0.2, 0.3]
+    scores, ious, spread, p_max, kept = FINE_TUNE_CASES[case]
+    scores, ious = list(scores), list(ious)
     real = trainer.evaluate_labels
+    done = [0]
 
     def scripted(*args, **kwargs):
+        # validation scripted: each validation's means, per-image values about them
+        # (zero-mean offsets, turned by one image at every validation: with a spread,
+        # the per-image gains on the start are noisy), the rest as measured
         summ, per = real(*args, **kwargs)
-        t2 = {**summ["table2"], "mean_iou": ious.pop(0)}
-        return {**summ, "speed_score": scores.pop(0), "table2": t2}, per
+        offset = np.zeros(len(per))
+        offset[:2] = (1.0, -1.0)
+        offset = spread * np.roll(offset, done[0])
+        done[0] += 1
+        iou, score = ious.pop(0), scores.pop(0)
+        per = [
+            {**r, "iou": iou + o, "score_speed": score - o}
+            for r, o in zip(per, offset, strict=True)
+        ]
+        t2 = {**summ["table2"], "mean_iou": iou}
+        return {**summ, "speed_score": score, "table2": t2}, per
 
     monkeypatch.setattr(trainer, "evaluate_labels", scripted)
     run = tmp_path / "ft"
-    cfg = tiny_config(**{"optim.epochs": 2, "optim.lr": 3e-3, "weights": str(start)})
+    cfg = tiny_config(
+        **{
+            "optim.epochs": 2,
+            "optim.lr": 3e-3,
+            "weights": str(start),
+            "runtime.fine_tune_p": p_max,
+        }
+    )
     res = train(data, run, cfg, progress=False)
     assert not scores and not ious  # validated before the first step and after each epoch
     rows = list(csv.DictReader((run / "history.csv").open()))
@@ -71,8 +99,8 @@ def test_a_fine_tune_keeps_its_starting_weights_unless_an_epoch_beats_them(
         (1, False),
     ]
     assert math.isnan(float(rows[0]["loss"]))  # no training yet
-    assert res.best_label == ("the starting weights" if start_best else "epoch 2")
+    assert res.best_label == ("the starting weights" if kept == "start" else kept)
     for kind in ("pose", "detector"):
         a, _ = load_weights(start / f"{kind}.safetensors", kind=kind)
         b, _ = load_weights(run / f"{kind}.safetensors", kind=kind)
-        assert all(torch.equal(a[k], b[k]) for k in a) == start_best, kind
+        assert all(torch.equal(a[k], b[k]) for k in a) == (kept == "start"), kind

@@ -1,0 +1,48 @@
+"""Which validation keeps a fine-tune's weights.
+
+A fine-tune starts from weights that were trained long (a shipped model): a short run
+on a few thousand images often moves its validation mean by less than the noise of
+those images, and a gain that small does not carry over to new images. So a fine-tune
+replaces its starting weights only where the validation images show a real gain: a
+one-sided paired t-test of the per-image values against the starting weights' on the
+same images (SciPy's :func:`~scipy.stats.ttest_rel`), at ``runtime.fine_tune_p``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from scipy import stats
+
+
+def paired_gain_p(new: Sequence[float], start: Sequence[float], *, higher_is_better: bool) -> float:
+    """One-sided p-value of "``new`` is better than ``start``" over paired per-image
+    values (pairs with a non-finite value left out). Where every difference is the
+    same (up to rounding), 0.0 for a gain and 1.0 otherwise; 1.0 without pairs."""
+    a, b = np.asarray(new, dtype=float), np.asarray(start, dtype=float)
+    if a.shape != b.shape:
+        raise ValueError(f"paired_gain_p: {a.shape} values against {b.shape}")
+    ok = np.isfinite(a) & np.isfinite(b)
+    d = a[ok] - b[ok] if higher_is_better else b[ok] - a[ok]
+    if d.size == 0:
+        return 1.0
+    if np.ptp(d) <= 1e-9 * max(1.0, float(np.abs(d).max())):
+        return 0.0 if d.mean() > 0 else 1.0  # no spread (up to rounding): no t statistic
+    return float(stats.ttest_rel(d, np.zeros_like(d), alternative="greater").pvalue)
+
+
+def replaces_start(
+    new: Sequence[float],
+    start: Sequence[float] | None,
+    *,
+    higher_is_better: bool,
+    p_max: float,
+) -> tuple[bool, float]:
+    """Whether validation values ``new`` may replace the starting weights (their values
+    ``start``; None: not a fine-tune, or its start had no finite measure: always), and
+    the p-value (NaN without a start). ``p_max`` 1.0 accepts any gain of the mean."""
+    if start is None:
+        return True, float("nan")
+    p = paired_gain_p(new, start, higher_is_better=higher_is_better)
+    return p <= p_max or p_max >= 1.0, p
