@@ -47,7 +47,9 @@ class DemoSize:
 #: detectors ran two refinement passes, the shipped model's one.)
 FINE_TUNE = {"optim.pose_every": 0, "optim.detector_lr": 2e-4}
 
-FULL = DemoSize("full", n_train=2000, n_test=100, size=(640, 400), max_train_minutes=15.0)
+#: At 960x600, the size the shipped networks were trained at (at 640x400 the spacecraft
+#: spans fewer pixels: tango-quick's flips went from 4.4 % to 7.1 % on 1,000 images).
+FULL = DemoSize("full", n_train=2000, n_test=100, size=(960, 600), max_train_minutes=15.0)
 #: Seconds, for the tests: tiny networks, a few steps.
 TINY = DemoSize(
     "tiny",
@@ -143,10 +145,12 @@ def _open_state(out: Path, size: DemoSize) -> tuple[Path, dict]:
     out.mkdir(parents=True, exist_ok=True)
     state_path = out / STATE_FILE
     state = _read_state(state_path)
-    if state and state.get("size", {}).get("name") != size.name:
+    held = state.get("size", {}) if state else {}
+    if state and (held.get("name"), held.get("size")) != (size.name, list(size.size)):
+        wh = "x".join(str(v) for v in held.get("size") or ()) or "unknown size"
         raise SatposeError(
-            f"{state_path}: this folder holds a {state.get('size', {}).get('name')!r} demo; "
-            "use another folder"
+            f"{state_path}: this folder holds a {held.get('name')!r} demo at {wh} (this "
+            f"one is {size.name!r} at {size.size[0]}x{size.size[1]}); use another folder"
         )
     state.setdefault("size", asdict(size))
     return state_path, state

@@ -41,9 +41,16 @@ def test_tiny_demo_runs_end_to_end_and_resumes(tmp_path):
     assert all("already" in line for line in again[:4]), again[:4]
 
 
-def test_demo_refuses_a_folder_of_another_size(tmp_path):
-    (tmp_path / STATE_FILE).write_text(json.dumps({"size": {"name": "full"}, "done": {}}))
-    with pytest.raises(SatposeError, match="holds a 'full' demo"):
+@pytest.mark.parametrize(
+    ("held", "says"),
+    [
+        ({"name": "full"}, "holds a 'full' demo at unknown size"),
+        ({"name": "tiny", "size": [999, 99]}, "holds a 'tiny' demo at 999x99"),
+    ],
+)
+def test_demo_refuses_a_folder_of_another_size(tmp_path, held, says):
+    (tmp_path / STATE_FILE).write_text(json.dumps({"size": held, "done": {}}))
+    with pytest.raises(SatposeError, match=says):
         run_demo(tmp_path, tiny=True, echo=lambda _m: None)
 
 
