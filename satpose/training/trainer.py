@@ -114,9 +114,12 @@ class Trainer:
         if resuming:
             self.resume()
         elif self.cfg.weights:
-            for note in self.nets.load_initial(self.cfg.weights):
-                if self.info.is_main:
-                    tqdm.write(note)
+            from satpose.zoo import size_differences
+
+            notes = self.nets.load_initial(self.cfg.weights)
+            notes += size_differences(self.cfg.weights, self.cfg)
+            for note in notes if self.info.is_main else ():
+                tqdm.write(note)
         self.nets.wrap_ddp(self.info, self.device, self.cfg)
         if self.info.is_main:
             self._write_records(resuming)

@@ -81,6 +81,26 @@ def weights_sizes(source: Path | str) -> dict:
     }
 
 
+def size_differences(source: Path | str, cfg) -> list[str]:
+    """A line for each of :func:`weights_sizes` in which ``cfg`` (a
+    :class:`~satpose.config.TrainConfig` fine-tuning ``source``) differs from the
+    weights' own: what a fine-tune through the Python API should be told (``satpose
+    train --weights`` and the demo keep the weights' sizes)."""
+    notes = []
+    for key, want in weights_sizes(source).items():
+        have = cfg
+        for part in key.split("."):
+            have = getattr(have, part)
+        have = list(have) if isinstance(have, tuple | list) else have
+        if have != want:
+            notes.append(
+                f"{source}: its networks were trained with {key} = {want}, this run has "
+                f"{have}; a network fine-tuned at another size than its own starts worse "
+                "(satpose.zoo.weights_sizes gives the overrides that keep them)"
+            )
+    return notes
+
+
 __all__ = [
     "CARD",
     "ZOO_DIR",
@@ -88,5 +108,6 @@ __all__ = [
     "is_shipped",
     "resolve_run",
     "shipped_models",
+    "size_differences",
     "weights_sizes",
 ]

@@ -163,3 +163,9 @@ def test_a_fine_tune_keeps_the_sizes_of_its_weights_unless_told_otherwise(tmp_pa
     assert list(cfg.model.pose.input_size) == [96, 96] and cfg.model.detector.refine_scale == 1.3
     assert cfg.model.detector.refine_passes == 1 and list(cfg.model.detector.input_size) == [64, 96]
     assert cfg.optim.pose_every == 0 and cfg.weights == str(run)
+
+    # an API fine-tune at other sizes is told, one line per size
+    assert zoo.size_differences(run, cfg) == []
+    notes = zoo.size_differences(run, load_preset("quick"))
+    assert len(notes) == 4 and all("trained with" in n for n in notes)
+    assert "model.pose.input_size = [96, 96], this run has [128, 128]" in notes[0]
