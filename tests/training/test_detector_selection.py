@@ -100,6 +100,12 @@ def test_a_fine_tune_keeps_its_starting_weights_unless_an_epoch_beats_them(
     ]
     assert math.isnan(float(rows[0]["loss"]))  # no training yet
     assert res.best_label == ("the starting weights" if kept == "start" else kept)
+    # the start's per-image values are in the checkpoint: a resumed run judges the same
+    from satpose.training import checkpoint as ckpt
+
+    saved = ckpt.load_state(run / "checkpoints" / "last.ckpt")["start_values"]
+    start_iou = FINE_TUNE_CASES[case][1][0]
+    assert saved["iou"] == pytest.approx([start_iou + spread, start_iou - spread, start_iou])
     for kind in ("pose", "detector"):
         a, _ = load_weights(start / f"{kind}.safetensors", kind=kind)
         b, _ = load_weights(run / f"{kind}.safetensors", kind=kind)
