@@ -283,6 +283,7 @@ def main(argv: list[str] | None = None) -> int:
     m.add_argument("--copies", type=int, default=2, help="more copies of each hard crop")
     m.add_argument("--max-px", type=float, default=4.0, help="a good keypoint's error")
     m.add_argument("--min-good", type=int, default=6, help="fewer good keypoints: hard")
+    m.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     t = sub.add_parser("train", help="train (or go on training) a run on the shards")
     t.add_argument("run", type=Path)
     t.add_argument("--crops", type=Path, required=True)
@@ -304,7 +305,7 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--batch", type=int, default=32)
     t.add_argument("--lr", type=float, default=2e-3)
     t.add_argument("--eval-every", type=int, default=500)
-    t.add_argument("--threads", type=int, default=1)
+    t.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     a = ap.parse_args(argv)
     if a.cmd in ("render", "cut"):
         t0 = time.monotonic()
@@ -320,7 +321,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     import torch
 
-    torch.set_num_threads(getattr(a, "threads", 1))
+    torch.set_num_threads(a.threads)
     if a.cmd == "mine":
         kw = dict(copies=a.copies, max_px=a.max_px, min_good=a.min_good, on_shard=print)
         n, hard = mine_shards(a.crops, a.run, a.out, **kw)

@@ -182,6 +182,16 @@ def test_mining_adds_copies_of_the_crops_whose_keypoints_are_off(tmp_path):
     assert np.array_equal(mined.images[6:], np.concatenate([pool.images[hard]] * 2))
     assert np.array_equal(mined.kp[6:], np.concatenate([pool.kp[hard]] * 2))
     assert ck.mine_shards(tmp_path / "pool", run, tmp_path / "hard") == (0, 0)  # kept
+    # the command line: the same pool, with its own torch threads
+    import torch
+
+    args = ["mine", str(tmp_path / "pool"), str(run), str(tmp_path / "hard2"), "--threads", "2"]
+    try:
+        assert cp.main([*args, "--max-px", "10", "--min-good", str(min_good)]) == 0
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(1)
+    assert len(ck.ShardPool(tmp_path / "hard2")) == len(mined)
     with pytest.raises(SatposeError, match="another folder"):
         ck.mine_shards(tmp_path / "pool", run, tmp_path / "pool")
 
