@@ -11,6 +11,7 @@ same images (SciPy's :func:`~scipy.stats.ttest_rel`), at ``runtime.fine_tune_p``
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from scipy import stats
@@ -46,3 +47,31 @@ def replaces_start(
         return True, float("nan")
     p = paired_gain_p(new, start, higher_is_better=higher_is_better)
     return p <= p_max or p_max >= 1.0, p
+
+
+def fine_tune_verdict(
+    rows: Sequence[dict[str, Any]],
+    start_values: dict[str, list[float]] | None,
+    column: str,
+    p_max: float,
+    epoch: int,
+) -> tuple[bool, str]:
+    """Whether a validation (its per-image ``rows``), which beats the kept weights'
+    mean in ``column`` ("iou": higher is better, "score_speed": lower), may replace
+    them: always, except in a fine-tune (``start_values``: its starting weights'
+    values), whose starting weights go only for a gain beyond the noise of the
+    validation images. Returns the verdict and a line to show ("" for none)."""
+    start = (start_values or {}).get(column)
+    if start is not None and len(start) != len(rows):  # the split changed on a resume
+        return True, "the validation images are not the fine-tune start's: no paired test"
+    higher = column == "iou"
+    values = [float(r[column]) for r in rows]
+    ok, p = replaces_start(values, start, higher_is_better=higher, p_max=p_max)
+    if ok:
+        return True, ""
+    what = "mean IoU" if higher else "SPEED score"
+    return False, (
+        f"epoch {epoch + 1}'s validation {what} gains on the starting weights' by less "
+        f"than the noise of its {len(rows)} images (one-sided paired t-test p = {p:.3f} "
+        f"> runtime.fine_tune_p = {p_max:g}): the kept weights stay"
+    )

@@ -54,7 +54,7 @@ from satpose.training.run_folder import (
 )
 from satpose.training.runtime import resolve_device, seeded_rng
 from satpose.training.schedule import BudgetFitter
-from satpose.training.selection import replaces_start
+from satpose.training.selection import fine_tune_verdict
 from satpose.training.splits import build_matcher, check_split_images, select_splits
 from satpose.training.torch_data import PoseTrainDataset
 
@@ -392,23 +392,12 @@ class Trainer:
         return row
 
     def _real_gain(self, rows: list[dict[str, Any]], column: str, epoch: int) -> bool:
-        """Whether a validation that beats the kept weights' mean may replace them:
-        always, except in a fine-tune, whose starting weights go only for a gain
-        beyond the noise of the validation images (:mod:`satpose.training.selection`)."""
-        start = (self.prog.start_values or {}).get(column)
+        """Whether a validation that beats the kept weights' mean may replace them
+        (:func:`satpose.training.selection.fine_tune_verdict`)."""
         p_max = self.cfg.runtime.fine_tune_p
-        higher = column == "iou"
-        ok, pval = replaces_start(
-            [float(r[column]) for r in rows], start, higher_is_better=higher, p_max=p_max
-        )
-        if not ok and self.info.is_main:
-            what = "mean IoU" if higher else "SPEED score"
-            tqdm.write(
-                f"{self.out}: epoch {epoch + 1}'s validation {what} gains on the starting "
-                f"weights' by less than the noise of its {len(rows)} images (one-sided "
-                f"paired t-test p = {pval:.3f} > runtime.fine_tune_p = {p_max:g}): "
-                "the kept weights stay"
-            )
+        ok, note = fine_tune_verdict(rows, self.prog.start_values, column, p_max, epoch)
+        if note and self.info.is_main:
+            tqdm.write(f"{self.out}: {note}")
         return ok
 
     def save(self, finished: bool = False) -> None:

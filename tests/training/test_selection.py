@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from satpose.training.selection import paired_gain_p, replaces_start
+from satpose.training.selection import fine_tune_verdict, paired_gain_p, replaces_start
 
 
 def test_p_value_by_hand():
@@ -57,3 +57,16 @@ def test_more_gain_never_raises_the_p_value(start, shift, seed):
     p0 = paired_gain_p(new, start, higher_is_better=True)
     p1 = paired_gain_p(new + shift, start, higher_is_better=True)
     assert 0.0 <= p1 <= p0 + 1e-12 <= 1.0 + 1e-12
+
+
+def test_fine_tune_verdict():
+    rows = [{"iou": v, "score_speed": 1.0 - v} for v in (0.9, 0.1, 0.8, 0.3)]
+    start = {"iou": [0.1, 0.8, 0.2, 0.7], "score_speed": [0.9, 0.2, 0.8, 0.3]}
+    assert fine_tune_verdict(rows, None, "iou", 0.05, 3) == (True, "")  # not a fine-tune
+    ok, note = fine_tune_verdict(rows, start, "iou", 0.05, 3)
+    assert not ok and "epoch 4's validation mean IoU" in note and "4 images" in note
+    ok, note = fine_tune_verdict(rows, start, "score_speed", 0.05, 0)
+    assert not ok and "SPEED score" in note
+    assert fine_tune_verdict(rows, start, "iou", 1.0, 3) == (True, "")
+    ok, note = fine_tune_verdict(rows[:3], start, "iou", 0.05, 3)  # another split: no test
+    assert ok and "not the fine-tune start's" in note
