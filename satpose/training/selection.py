@@ -42,11 +42,12 @@ def replaces_start(
 ) -> tuple[bool, float]:
     """Whether validation values ``new`` may replace the starting weights (their values
     ``start``; None: not a fine-tune, or its start had no finite measure: always), and
-    the p-value (NaN without a start). ``p_max`` 1.0 accepts any gain of the mean."""
+    the p-value (NaN without a start). ``p_max`` 1.0 accepts any gain of the mean
+    (every p-value is at most 1)."""
     if start is None:
         return True, float("nan")
     p = paired_gain_p(new, start, higher_is_better=higher_is_better)
-    return p <= p_max or p_max >= 1.0, p
+    return p <= p_max, p
 
 
 def fine_tune_verdict(

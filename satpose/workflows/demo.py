@@ -145,7 +145,7 @@ def _open_state(out: Path, size: DemoSize) -> tuple[Path, dict]:
     out.mkdir(parents=True, exist_ok=True)
     state_path = out / STATE_FILE
     state = _read_state(state_path)
-    held = state.get("size", {}) if state else {}
+    held = state.get("size", {})  # {} in a new folder
     if state and (held.get("name"), held.get("size")) != (size.name, list(size.size)):
         wh = "x".join(str(v) for v in held.get("size") or ()) or "unknown size"
         raise SatposeError(

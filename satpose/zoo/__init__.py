@@ -11,6 +11,7 @@ measured. Nothing is downloaded: the weights are package data.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import reduce
 from pathlib import Path
 
 from satpose.errors import SatposeError
@@ -86,12 +87,9 @@ def size_differences(source: Path | str, cfg) -> list[str]:
     :class:`~satpose.config.TrainConfig` fine-tuning ``source``) differs from the
     weights' own: what a fine-tune through the Python API should be told (``satpose
     train --weights`` and the demo keep the weights' sizes)."""
-    notes = []
+    own, notes = cfg.to_dict(), []
     for key, want in weights_sizes(source).items():
-        have = cfg
-        for part in key.split("."):
-            have = getattr(have, part)
-        have = list(have) if isinstance(have, tuple | list) else have
+        have = reduce(dict.__getitem__, key.split("."), own)
         if have != want:
             notes.append(
                 f"{source}: its networks were trained with {key} = {want}, this run has "
