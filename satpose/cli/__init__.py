@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import os
 import sys
+import traceback
 
 import typer
 
@@ -46,34 +47,38 @@ def _register() -> None:
     app.command("report")(report.command)
     app.command("export")(export.command)
     app.command("demo")(demo.command)
-    from satpose.cli import models, tune
+    from satpose.cli import models, ship, tune
 
     app.command("tune")(tune.command)
     app.command("models")(models.command)
+    app.command("ship")(ship.command)
 
 
 _register()
 
 
+def _bad_input(e: BaseException, debug: bool) -> None:
+    """Bad input: one line on stderr (after the traceback with ``debug``), exit 2."""
+    if debug:
+        text = "".join(traceback.format_exception(e))
+        sys.stderr.write(redact(text))
+    typer.secho(f"error: {redact(str(e))}", err=True, fg="red")
+    sys.exit(2)
+
+
 def main() -> None:
-    """Entry point: bad input ends in one line on stderr and a non-zero exit, never a
-    traceback (set SATPOSE_DEBUG=1 to see one); a URL's password is masked in it."""
-    debug = bool(os.environ.get("SATPOSE_DEBUG"))
+    """Entry point: bad input (a SatposeError, a file or value error) ends in one line on
+    stderr and exit code 2, never a traceback (set SATPOSE_DEBUG=1 to see one before
+    that line; the exit code stays 2); a URL's password is masked in it. Anything
+    unexpected exits 1 (with SATPOSE_DEBUG=1: the exception raised as it is)."""
+    debug = os.environ.get("SATPOSE_DEBUG", "") not in ("", "0")
     try:
         app()
-    except SatposeError as e:
-        if debug:
-            raise
-        typer.secho(f"error: {redact(str(e))}", err=True, fg="red")
-        sys.exit(2)
     except KeyboardInterrupt:
         typer.secho("interrupted", err=True, fg="red")
         sys.exit(130)
-    except (OSError, ValueError) as e:
-        if debug:
-            raise
-        typer.secho(f"error: {redact(str(e))}", err=True, fg="red")
-        sys.exit(2)
+    except (SatposeError, OSError, ValueError) as e:
+        _bad_input(e, debug)
     except Exception as e:  # noqa: BLE001 - last line of defence for the CLI
         if debug:
             raise

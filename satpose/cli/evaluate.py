@@ -13,7 +13,11 @@ from satpose.cli.options import BatchSize, Device, Strict, Tta
 def command(
     run: Annotated[
         Path,
-        typer.Argument(help="Run folder from `satpose train`, or a shipped model's name."),
+        typer.Argument(
+            help="Run folder from `satpose train`, a shipped model's name (`satpose "
+            "models`), or an export folder from `satpose export` (then runs on ONNX "
+            "Runtime; the same Table II up to float rounding)."
+        ),
     ],
     data: Annotated[Path, typer.Argument(help="Dataset folder with a labelled split.")],
     split: Annotated[
@@ -31,8 +35,18 @@ def command(
         ),
     ] = False,
     out: Annotated[
-        Path | None, typer.Option(help="Output folder (default RUN/eval/SPLIT/).")
+        Path | None,
+        typer.Option(
+            help="Output folder (default RUN/eval/SPLIT/; for a shipped model "
+            "NAME-eval/SPLIT/ in the working directory)."
+        ),
     ] = None,
+    overwrite: Annotated[
+        bool,
+        typer.Option(
+            "--overwrite", help="Replace the result already in the output folder, if any."
+        ),
+    ] = False,
     device: Device = "cpu",
     batch_size: BatchSize = 16,
     strict: Strict = False,
@@ -46,8 +60,14 @@ def command(
     truncated, another aspect ratio) is listed on stderr and in metrics.json's
     `failed` list and counted as a failure: it has no estimate, so the scores over all
     images are undefined (`-`); `readable` in metrics.json and the last line give them
-    over the other images. Exit code: 0 every image scored, 1 some failed, 2 none
-    usable or bad arguments (and with --strict, any unusable image)."""
+    over the other images.
+
+    An earlier result in the output folder is never replaced silently: the command
+    stops before scoring, naming the folder; give --out DIR to keep both, or
+    --overwrite to replace it.
+
+    Exit code: 0 every image scored, 1 some failed, 2 none usable, an earlier result
+    in the way or bad arguments (and with --strict, any unusable image)."""
     from satpose.evaluation.evaluate import evaluate_run
     from satpose.metrics import PAPER_TABLE2, format_groups, format_table2
     from satpose.metrics.table2 import SCORE_DECIMALS, format_number
@@ -63,6 +83,7 @@ def command(
         batch_size=batch_size,
         strict=strict,
         tta=tta,
+        overwrite=overwrite,
     )
     for name, why in res.failed.items():
         typer.echo(f"failed: {name}: {why}", err=True)

@@ -32,9 +32,17 @@ def command(
     sizes, crop and pose-decoding constants). Run it with `satpose predict OUT IMAGES...`
     on an install with only the `onnx` extra (no torch).
     """
+    from satpose.errors import SatposeError
     from satpose.inference.export import export_run
+    from satpose.inference.load import resolve_model
 
-    res = export_run(run, onnx, opset=opset, exporter=exporter, check=check)
+    source = resolve_model(run)
+    if source.kind == "export":
+        raise SatposeError(
+            f"{source.folder}: already an ONNX export; export the run folder it was made "
+            "from (or predict / evaluate with this folder as it is)"
+        )
+    res = export_run(source.folder, onnx, opset=opset, exporter=exporter, check=check)
     for p in res.files:
         typer.echo(f"wrote {p}")
     if res.max_abs_diff is not None:

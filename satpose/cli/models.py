@@ -3,8 +3,24 @@
 from __future__ import annotations
 
 import json
+import re
 
 import typer
+
+#: A decimal number standing alone in a card's text (not part of a name or a version).
+_NUMBER = re.compile(r"(?<![\w.])-?\d+\.\d+(?:[eE][-+]?\d+)?(?![\w.])")
+SIGNIFICANT = 4
+
+
+def short_numbers(text: str, digits: int = SIGNIFICANT) -> str:
+    """``text`` with each decimal number of more than ``digits`` significant digits
+    shown with ``digits`` ("0.8974928324213002 / 0.94" -> "0.8975 / 0.94")."""
+
+    def short(m: re.Match) -> str:
+        mantissa = m[0].lower().split("e")[0].lstrip("-").replace(".", "").lstrip("0")
+        return f"{float(m[0]):.{digits}g}" if len(mantissa) > digits else m[0]
+
+    return _NUMBER.sub(short, str(text))
 
 
 def _test_time(cfg) -> str:
@@ -40,11 +56,13 @@ def _describe(m) -> list[str]:
         lines.append(f"  trained on: {card['data']}")
     if card.get("command"):
         lines.append(f"  made with: {card['command']}")
+    if card.get("commands"):
+        lines += ["  commands:", *(f"    {c}" for c in card["commands"])]
     for key in ("training", "detector training"):
         if card.get(key):
-            lines.append(f"  {key}: {card[key]}")
+            lines.append(f"  {key}: {short_numbers(card[key])}")
     for name, value in card.get("metrics", {}).items():
-        lines.append(f"  {name}: {value}")
+        lines.append(f"  {name}: {short_numbers(value)}")
     return lines
 
 
@@ -52,7 +70,8 @@ def command(
     as_json: bool = typer.Option(False, "--json", help="Print the model cards as JSON."),
 ) -> None:
     """List the shipped models: name, networks, input sizes, training data and command,
-    and their measured accuracy. A model's name works wherever a run folder does, e.g.
+    and their measured accuracy (numbers to 4 significant digits; --json gives the
+    cards as stored). A model's name works wherever a run folder does, e.g.
     `satpose predict tango-quick IMAGES --camera speed --out OUT`."""
     from satpose.zoo import shipped_models
 

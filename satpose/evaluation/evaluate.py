@@ -1,4 +1,5 @@
-"""``satpose evaluate``: score a trained run on a labelled split.
+"""``satpose evaluate``: score a trained run, a shipped model or an ONNX export on a
+labelled split.
 
 Runs the same detector + crop + pose path as ``satpose predict`` on every image,
 then the paper's Table II (mean / median IoU, rotation error in degrees,
@@ -16,13 +17,16 @@ summary over the other images. ``strict`` stops instead, listing the bad images.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from satpose.data.images import ImageReadError
 from satpose.errors import SatposeError
 from satpose.fileio import atomic_write_text
+
+if TYPE_CHECKING:
+    from satpose.inference.load import ModelSource
 
 #: Splits tried, in order, when none is named.
 DEFAULT_SPLITS = ("test", "synthetic/validation", "validation", "val")
@@ -55,7 +59,7 @@ def choose_split(ds, split: str | None, domain: str | None) -> str:
 
 
 def evaluate_run(
-    run: Path,
+    run: str | Path | ModelSource,
     data: Path,
     *,
     split: str | None = None,
@@ -68,22 +72,27 @@ def evaluate_run(
     write: bool = True,
     strict: bool = False,
     tta: bool | None = None,
+    overwrite: bool = True,
 ) -> EvalResult:
-    """Score run ``run`` (a run folder or a shipped model's name) on a split of dataset
-    ``data``; writes ``per_image.csv`` and ``metrics.json`` under ``out`` (default
+    """Score ``run`` (a run folder, a shipped model's name or an export folder, resolved
+    once: :func:`~satpose.inference.load.load_pipeline`) on a split of dataset ``data``;
+    writes ``per_image.csv`` and ``metrics.json`` under ``out`` (default
     ``RUN/eval/<split>/``, for a shipped model ``NAME-eval/<split>/``). Unusable images
     are failures (see the module docstring); ``strict`` makes them a SatposeError.
-    ``tta`` turns test-time augmentation on or off (None: the run's settings)."""
+    ``tta`` turns test-time augmentation on or off (None: the run's settings). Without
+    ``overwrite``, a folder that already holds a result is a SatposeError, raised
+    before any image is scored (``satpose evaluate`` without ``--overwrite``)."""
     from satpose.data.layout import Dataset
     from satpose.data.validate import check_images, describe_problems
-    from satpose.inference.predict import train_matcher
-    from satpose.inference.torch_backend import load_run
+    from satpose.inference.load import load_pipeline, resolve_model
     from satpose.metrics import write_per_image_csv
-    from satpose.zoo import is_shipped, resolve_run
 
-    run, data = resolve_run(run), Path(data)
+    source, data = resolve_model(run), Path(data)
     ds = Dataset.open(data)
     name = choose_split(ds, split, domain)
+    out_dir = Path(out) if out is not None else source.eval_root / name.replace("/", "_")
+    if write and not overwrite:
+        refuse_overwrite(out_dir, given=out is not None)
     sp = ds.split(name)
     labels = [lb for lb in sp.labels if lb.has_pose]
     if not labels:
@@ -96,24 +105,34 @@ def evaluate_run(
             f"{describe_problems(problems)}"
         )
     failed = {path_of[p.file]: p.reason for p in problems}
-    matcher = train_matcher(run) if hist_match else None  # before loading the networks
-    pipe, _, _ = load_run(run, device)
-    pipe = replace(pipe, settings=pipe.settings.with_tta(tta))
+    loaded = load_pipeline(source, device=device, hist_match=hist_match, tta=tta)
     summary, rows = _score(
-        pipe, labels, sp, ds.camera, matcher, failed, path_of, strict=strict, device=device,
-        batch_size=batch_size, progress=progress, desc=f"evaluate {name}",
+        loaded.pipeline, labels, sp, ds.camera, loaded.matcher, failed, path_of, strict=strict,
+        device=device, batch_size=batch_size, progress=progress, desc=f"evaluate {name}",
     )  # fmt: skip
     summary["split"], summary["dataset"] = name, str(data)
     summary["hist_match"] = bool(hist_match)
-    out_dir = None
-    if write:
-        # a shipped model's folder is inside the installed package: write beside the
-        # working directory instead
-        base = Path(f"{run.name}-eval") if is_shipped(run) else run / "eval"
-        out_dir = Path(out) if out is not None else base / name.replace("/", "_")
-        write_per_image_csv(out_dir / "per_image.csv", rows)
-        atomic_write_text(out_dir / "metrics.json", json.dumps(summary, indent=2) + "\n")
+    if not write:
+        return EvalResult(summary, rows, None, name, failed)
+    write_per_image_csv(out_dir / "per_image.csv", rows)
+    atomic_write_text(out_dir / "metrics.json", json.dumps(summary, indent=2) + "\n")
     return EvalResult(summary, rows, out_dir, name, failed)
+
+
+#: The files of one evaluated split.
+RESULT_FILES = ("metrics.json", "per_image.csv")
+
+
+def refuse_overwrite(out_dir: Path, *, given: bool) -> None:
+    """A one-line SatposeError when ``out_dir`` holds a result of an earlier evaluation
+    (``given``: the folder was named with ``--out``)."""
+    held = [f for f in RESULT_FILES if (out_dir / f).is_file()]
+    if held:
+        other = "another --out DIR" if given else "--out DIR"
+        raise SatposeError(
+            f"{out_dir}: holds an earlier result ({', '.join(held)}); give {other} to keep "
+            "it, or --overwrite to replace it"
+        )
 
 
 def _score(

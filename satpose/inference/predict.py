@@ -1,5 +1,6 @@
-"""The predictor over image files, for a run folder (PyTorch) or an export folder (ONNX
-Runtime, no torch): list the images, read them, run the one pipeline
+"""The predictor over image files, for a shipped model or a run folder (PyTorch) or an
+export folder (ONNX Runtime, no torch), loaded by :mod:`satpose.inference.load`: list
+the images, read them, run the one pipeline
 (:mod:`satpose.inference.pipeline`) batch by batch, write ``OUT.csv`` and ``OUT.json``.
 
 One bad file costs one prediction, not all of them: an image that is missing, not an
@@ -13,17 +14,20 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from satpose.data.images import ImageReadError, list_images, read_gray
 from satpose.data.validate import check_images, describe_problems
 from satpose.errors import SatposeError
-from satpose.fileio import read_json
 from satpose.geometry import Camera
 from satpose.inference.pipeline import Pipeline
+
+if TYPE_CHECKING:
+    from satpose.inference.load import LoadedModel, ModelSource
 
 __all__ = [
     "Failure",
@@ -84,26 +88,13 @@ class PredictRun:
     written: list[Path]
 
 
-def train_matcher(folder: Path):
+def train_matcher(folder: str | Path | ModelSource):
     """The histogram matcher onto the training images (``--hist-match``) recorded in a
-    run folder or an export folder."""
-    from satpose.data.preprocess import HistogramMatcher
-    from satpose.inference.onnx_backend import ExportInfo, is_export
-    from satpose.zoo import resolve_run
+    run folder, a shipped model or an export folder
+    (:func:`satpose.inference.load.histogram_matcher`)."""
+    from satpose.inference.load import histogram_matcher, resolve_model
 
-    folder = resolve_run(folder)
-    if is_export(folder):
-        path = ExportInfo.read(folder).histogram_file
-        missing = f"{folder}: the export holds no training histogram"
-    else:
-        path = folder / "train_histogram.json"
-        missing = f"{path}: missing (the run predates histogram records)"
-    if path is None or not path.is_file():
-        raise SatposeError(missing)
-    try:
-        return HistogramMatcher.from_dict(read_json(path))
-    except (ValueError, KeyError, TypeError) as e:
-        raise SatposeError(f"{path}: not a histogram record ({e})") from None
+    return histogram_matcher(resolve_model(folder))
 
 
 class Predictor:
@@ -137,9 +128,16 @@ class Predictor:
         return cls(pipe, camera if camera is not None else info.camera, matcher)
 
     @classmethod
+    def from_loaded(cls, loaded: LoadedModel, *, camera: Camera | None = None) -> Predictor:
+        """The predictor of a :func:`~satpose.inference.load.load_pipeline` result, on
+        ``camera`` (default: the one recorded with the model)."""
+        cam = camera if camera is not None else loaded.camera
+        return cls(loaded.pipeline, cam, loaded.matcher)
+
+    @classmethod
     def load(
         cls,
-        path: Path,
+        path: str | Path | ModelSource,
         *,
         device: str = "cpu",
         camera: Camera | None = None,
@@ -147,22 +145,16 @@ class Predictor:
         threads: int | None = None,
         tta: bool | None = None,
     ) -> Predictor:
-        """A run folder (PyTorch on ``device``) or an export folder (ONNX Runtime, no
-        torch import); ``hist_match`` loads the training histogram's matcher; ``tta``
-        turns test-time augmentation on or off (None: as the model's settings say,
+        """A shipped model, a run folder (PyTorch on ``device``) or an export folder
+        (ONNX Runtime, no torch import), resolved once
+        (:func:`~satpose.inference.load.load_pipeline`); ``hist_match`` loads the
+        training histogram's matcher; ``tta`` turns test-time augmentation on or off
+        (None: as the model's settings say,
         :meth:`~satpose.inference.pipeline.PipelineSettings.with_tta`)."""
-        from satpose.inference.onnx_backend import is_export
-        from satpose.zoo import resolve_run
+        from satpose.inference.load import load_pipeline
 
-        path = resolve_run(path)
-        matcher = train_matcher(path) if hist_match else None
-        if is_export(path):
-            pred = cls.from_export(path, camera=camera, matcher=matcher, threads=threads)
-        else:
-            pred = cls.from_run(path, device=device, camera=camera, matcher=matcher)
-        pipe = pred.pipeline
-        pred.pipeline = replace(pipe, settings=pipe.settings.with_tta(tta))
-        return pred
+        kw = dict(device=device, hist_match=hist_match, threads=threads, tta=tta)
+        return cls.from_loaded(load_pipeline(path, **kw), camera=camera)
 
     def infer(self, images: Sequence[np.ndarray]) -> dict[str, np.ndarray]:
         """One batch through the pipeline (see :meth:`Pipeline.infer`)."""
@@ -238,7 +230,7 @@ class Predictor:
 
 
 def predict_files(
-    model: str | Path,
+    model: str | Path | ModelSource,
     images: Sequence[Path],
     out: Path,
     *,
@@ -251,14 +243,15 @@ def predict_files(
     strict: bool = False,
     tta: bool | None = None,
 ) -> PredictRun:
-    """``satpose predict MODEL IMAGES... --out OUT`` for a run or an export folder:
+    """``satpose predict MODEL IMAGES... --out OUT`` for a shipped model, a run or an
+    export folder (resolved once, :func:`~satpose.inference.load.load_pipeline`):
     writes OUT.csv (Kelvins 2019 layout) and OUT.json (boxes, timings, failed images).
 
     Unusable images are listed in ``failed`` and the rest predicted (``strict``: the
     first one is a SatposeError); when no image at all is usable, a SatposeError
     lists them and nothing is written. ``tta``: see :meth:`Predictor.load`."""
     kw = dict(camera=camera, hist_match=hist_match, threads=threads, tta=tta)
-    pred = Predictor.load(Path(model), device=device, **kw)
+    pred = Predictor.load(model, device=device, **kw)
     paths = list_images(images)
     failed: list[Failure] | None = None if strict else []
     results = pred.predict_files(paths, batch_size=batch_size, progress=progress, failed=failed)

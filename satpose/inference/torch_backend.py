@@ -72,15 +72,27 @@ def load_networks(run: Path, cfg, device, *, channels_last: bool | None = None):
     return nets[0], nets[1]
 
 
+def run_pipeline(folder: Path, device: str = "cpu"):
+    """``(pipeline, config, camera)`` of a run folder's best networks, the folder taken
+    as it is (:func:`satpose.inference.load.load_pipeline` resolves names first)."""
+    from satpose.config import load_config
+
+    folder = Path(folder)
+    cfg = load_config(folder / "config.yaml")
+    det, pose = load_networks(folder, cfg, device)
+    return torch_pipeline(det, pose, cfg, device), cfg, run_camera(folder)
+
+
 def load_run(run: str | Path, device: str = "cpu"):
     """``(pipeline, config, camera)`` of a run folder's best networks (or of the shipped
-    model of that name, :mod:`satpose.zoo`)."""
-    from satpose.config import load_config
-    from satpose.zoo import resolve_run
+    model of that name, :mod:`satpose.zoo`); an export folder is a SatposeError (it
+    loads with :func:`satpose.inference.load.load_pipeline`)."""
+    from satpose.inference.load import resolve_model
 
-    run = resolve_run(run)
-    if not run.is_dir():
-        raise SatposeError(f"{run}: run folder not found")
-    cfg = load_config(run / "config.yaml")
-    det, pose = load_networks(run, cfg, device)
-    return torch_pipeline(det, pose, cfg, device), cfg, run_camera(run)
+    source = resolve_model(run)
+    if source.kind == "export":
+        raise SatposeError(
+            f"{source.folder}: an ONNX export folder, not a run folder "
+            "(load it with satpose.inference.load.load_pipeline)"
+        )
+    return run_pipeline(source.folder, device)

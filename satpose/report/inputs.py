@@ -21,18 +21,22 @@ if TYPE_CHECKING:
 Locate = Callable[[str], Path | None]
 
 
-def eval_dir(run: Path, split: str | None) -> Path:
-    """``run/eval/<split>`` holding ``per_image.csv``; with no split, the only one (or
-    the first of test / validation / val in that order)."""
-    base = run / "eval"
+def eval_dir(run: Path, split: str | None, *, root: Path | None = None, model: str = "") -> Path:
+    """``root/<split>`` (``root`` default ``run/eval``) holding ``per_image.csv``; with
+    no split, the only one (or the first of test / validation / val in that order).
+    Without one, the error gives the ``satpose evaluate`` command that writes it
+    (:func:`evaluate_command`; ``model``: the run as the user named it)."""
+    base = root if root is not None else run / "eval"
     if split is not None:
         d = base / split
         if not (d / "per_image.csv").is_file():
-            raise SatposeError(f"{d / 'per_image.csv'}: not found (run `satpose evaluate` first)")
+            hint = evaluate_command(run, split, model)
+            raise SatposeError(f"{d / 'per_image.csv'}: not found (run `{hint}` first)")
         return d
     found = sorted(p.parent for p in base.rglob("per_image.csv")) if base.is_dir() else []
     if not found:
-        raise SatposeError(f"{base}: no evaluated split (run `satpose evaluate {run}` first)")
+        hint = evaluate_command(run, None, model)
+        raise SatposeError(f"{base}: no evaluated split (run `{hint}` first)")
     if len(found) == 1:
         return found[0]
     for pref in ("test", "validation", "val"):
@@ -40,6 +44,53 @@ def eval_dir(run: Path, split: str | None) -> Path:
             if d.name == pref or d.name.endswith("_" + pref):
                 return d
     return found[0]
+
+
+def evaluate_command(run: Path, split: str | None, model: str = "") -> str:
+    """The ``satpose evaluate RUN DATA --split SPLIT`` command that writes the results a
+    report of ``run`` reads: DATA is the training set recorded in ``run/dataset.json``
+    where that folder exists (else the word DATA); SPLIT is ``split`` (an evaluated
+    folder's name, ``lightbox_test``, mapped back to its split, ``lightbox/test``), or
+    the one ``satpose evaluate`` scores by default on that dataset (left out where the
+    dataset is not at hand)."""
+    import shlex
+
+    root = _recorded_dataset(run)
+    words = ["satpose", "evaluate", model or str(run), str(root) if root else "DATA"]
+    name = _split_of(root, split) if root is not None else split
+    if name is not None:
+        words += ["--split", name]
+    return shlex.join(words)
+
+
+def _recorded_dataset(run: Path) -> Path | None:
+    """The dataset folder named in ``run/dataset.json``, where it exists."""
+    ds_json = run / "dataset.json"
+    if not ds_json.is_file():
+        return None
+    try:
+        path = read_json(ds_json).get("path")
+    except (SatposeError, AttributeError):
+        return None
+    return Path(path) if isinstance(path, str) and path and Path(path).is_dir() else None
+
+
+def _split_of(root: Path, split: str | None) -> str | None:
+    """The split of dataset ``root`` that ``satpose evaluate`` writes to the folder
+    ``split`` (``/`` written ``_``), or the one it scores by default; ``split`` as it is
+    (None without one) where the dataset cannot be read."""
+    from satpose.data import Dataset
+
+    try:
+        ds = Dataset.open(root)
+        if split is None:
+            from satpose.evaluation.evaluate import choose_split
+
+            return choose_split(ds, None, None)
+        names = {n.replace("/", "_"): n for n in ds.split_names()}
+        return names.get(split, split)
+    except (SatposeError, OSError, ValueError):
+        return split
 
 
 def read_history(path: str | Path) -> dict[str, np.ndarray]:

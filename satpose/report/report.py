@@ -1,6 +1,7 @@
 """``satpose report``: a self-contained HTML report (and a Markdown twin) of one run.
 
-Built only from the run folder's files (docs/architecture.md): ``eval/<split>/
+Built only from the run folder's files (docs/architecture.md; for a shipped model the
+results in ``NAME-eval/``, for an export folder its own ``eval/``): ``eval/<split>/
 per_image.csv`` and ``metrics.json``, ``history.csv``, ``dataset.json`` (for the gallery
 images) and, when the run came from ``satpose tune``, the study folder's ``trials.csv``,
 ``results.json`` and plots. The HTML embeds every image as base64 PNG, so it opens
@@ -61,18 +62,22 @@ def build_report(
     progress: Callable[[str], None] | None = None,
 ) -> ReportFiles:
     """Write ``report.html`` (self-contained) and ``report.md`` (+ ``figures/*.png``) for
-    one evaluated split of ``run``; default folder ``run/report``."""
-    run = Path(run)
-    if not run.is_dir():
-        raise SatposeError(f"{run}: run folder not found")
+    one evaluated split of ``run``: a run folder, an export folder or a shipped model's
+    name (its results in ``NAME-eval/``, its report by default in ``NAME-report/``);
+    default folder ``run/report``."""
+    from satpose.inference.load import resolve_model
+
+    source = resolve_model(run, results=True)
+    run = source.folder
     say = progress or (lambda _msg: None)
-    ed = eval_dir(run, split)
-    split_name = ed.relative_to(run / "eval").as_posix()
+    root = source.eval_root
+    ed = eval_dir(run, split, root=root, model=source.given)
+    split_name = ed.relative_to(root).as_posix()
     table = PerImage.read(ed / "per_image.csv")
     if len(table) == 0:
         raise SatposeError(f"{ed / 'per_image.csv'}: no rows")
     metrics = run_metrics(ed, table)
-    out_dir = Path(out) if out is not None else run / "report"
+    out_dir = Path(out) if out is not None else source.report_dir
 
     say("figures")
     groups = groups_section(metrics)

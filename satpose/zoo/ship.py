@@ -1,30 +1,33 @@
-"""Make a shipped model from a run folder (for the project's maintainers):
+"""Make a shipped model from a run folder (for the project's maintainers; the command
+is ``satpose ship``, :mod:`satpose.cli.ship`):
 
-    python -m satpose.zoo.ship RUN NAME --data "..." --command "..." [--metrics M.json]
-        [--detector-from RUN2]
+    satpose ship RUN NAME --data "..." --command "..." [--commands FILE]
+        [--metrics M.json] [--detector-from RUN2] [--dest DIR]
 
 copies the run's best networks and records into ``satpose/zoo/NAME/`` (or ``--dest``)
-and writes ``card.json``: how the model was made (data, command, steps, wall time) and
-the Table II numbers of ``--metrics`` (a ``metrics.json`` of ``satpose evaluate``).
-``--detector-from`` takes the detector, with its config section, from another run (one
-that trained the detector alone, ``optim.pose_every: 0``).
+and writes ``card.json``: how the model was made (data, command, steps, wall time),
+the exact command lines that made it (``commands``, a list: a training script can be
+checked against it, :func:`missing_commands`) and the Table II numbers of
+``--metrics`` (a ``metrics.json`` of ``satpose evaluate``). ``--detector-from`` takes
+the detector, with its config section, from another run (one that trained the
+detector alone, ``optim.pose_every: 0``).
 """
 
 from __future__ import annotations
 
-import argparse
+import re
 import shutil
 from pathlib import Path
 
 from satpose import zoo
 from satpose.errors import SatposeError
-from satpose.fileio import atomic_write_text, read_json
+from satpose.fileio import atomic_write_text, read_json, read_text
 from satpose.zoo import CARD
 
 FILES = ("config.yaml", "detector.safetensors", "pose.safetensors", "train_histogram.json")
 
 
-def _metric_lines(metrics: dict) -> dict[str, str]:
+def metric_lines(metrics: dict) -> dict[str, str]:
     """The card's accuracy lines from a ``metrics.json`` (one per pose method)."""
     where = f"{metrics.get('n')} images of {Path(str(metrics.get('dataset', ''))).name}"
     out = {"evaluated on": f"{where} ({metrics.get('split', '')})"}
@@ -67,8 +70,10 @@ def ship(
     folder. ``card`` holds ``summary``, ``data``, ``command`` and optionally
     ``metrics`` (a ``metrics.json`` dict, turned into readable lines).
     ``detector_from``: a run whose detector, with its section of the config, replaces
-    ``run``'s."""
+    ``run``'s. ``card["commands"]``, when given, is the list of the exact command
+    lines that made the model (:func:`read_commands`)."""
     run = Path(run)
+    _check_card(card)
     folder = Path(dest) if dest is not None else zoo.ZOO_DIR / name  # looked up now
     det_run = run if detector_from is None else Path(detector_from)
     if det_run == run:
@@ -94,7 +99,7 @@ def ship(
         if line:
             full.setdefault(key, line)
     if "metrics" in full and isinstance(full["metrics"], dict) and "table2" in full["metrics"]:
-        full["metrics"] = _metric_lines(full["metrics"])
+        full["metrics"] = metric_lines(full["metrics"])
     atomic_write_text(folder / CARD, _json(full))
     return folder
 
@@ -117,23 +122,35 @@ def _json(d: dict) -> str:
     return json.dumps(d, indent=2) + "\n"
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("run", type=Path)
-    ap.add_argument("name")
-    ap.add_argument("--summary", default="")
-    ap.add_argument("--data", default="", help="what it was trained on")
-    ap.add_argument("--command", default="", help="the command that trained it")
-    ap.add_argument("--metrics", type=Path, help="metrics.json of `satpose evaluate`")
-    ap.add_argument("--dest", type=Path, help="folder to write (default satpose/zoo/NAME)")
-    ap.add_argument("--detector-from", type=Path, help="a run whose detector to ship instead")
-    a = ap.parse_args(argv)
-    card = {"summary": a.summary, "data": a.data, "command": a.command}
-    if a.metrics is not None:
-        card["metrics"] = read_json(a.metrics)
-    print(ship(a.run, a.name, card, dest=a.dest, detector_from=a.detector_from))
-    return 0
+def _check_card(card: dict) -> None:
+    """A one-line SatposeError for a card whose ``commands`` is not a list of lines."""
+    commands = card.get("commands")
+    if commands is None:
+        return
+    if not isinstance(commands, list) or not all(
+        isinstance(c, str) and c.strip() and "\n" not in c for c in commands
+    ):
+        raise SatposeError("card: `commands` must be a list of command lines (one per item)")
+
+
+def read_commands(path: Path) -> list[str]:
+    """The command lines of a text file as written, one a line (a line ending in ``\\``
+    goes on on the next), blank lines and ``#`` comments left out."""
+    return [c for c in _logical_lines(read_text(Path(path))) if not c.startswith("#")]
+
+
+def _logical_lines(text: str) -> list[str]:
+    """The non-empty lines of ``text``, stripped, shell line continuations joined."""
+    text = re.sub(r"[ \t]*\\\r?\n[ \t]*", " ", text)
+    return [line.strip() for line in text.splitlines() if line.strip()]
+
+
+def missing_commands(card: dict, script: str) -> list[str]:
+    """The card's ``commands`` that do not appear in ``script`` (a training script's
+    text), runs of spaces and shell line continuations aside."""
+    text = "\n".join(" ".join(line.split()) for line in _logical_lines(script))
+    return [c for c in card.get("commands", []) if " ".join(c.split()) not in text]
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit("error: this is now `satpose ship` (satpose ship --help)")
