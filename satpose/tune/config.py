@@ -1,7 +1,9 @@
 """The tune config: search space, objective, sampler and study settings (pydantic).
 
 A YAML file, validated strictly (unknown keys are errors that name the key). The
-packaged default, ``satpose/tune/default.yaml``, is the paper's search space.
+packaged default, ``satpose/tune/default.yaml``, searches the hyperparameters the paper
+names (learning rate, dropout, transformer depth) over ranges satpose chose (the paper
+gives none); ``satpose tune default --print-config`` writes it out.
 """
 
 from __future__ import annotations
@@ -40,10 +42,12 @@ class ParamSpec(_Strict):
             return self
         if self.low is None or self.high is None:
             raise ValueError(f"{self.type} needs 'low' and 'high'")
-        if not self.low < self.high:
-            raise ValueError(f"low ({self.low}) must be below high ({self.high})")
+        if self.low > self.high:
+            raise ValueError(f"low ({self.low:g}) > high ({self.high:g})")
+        if self.low == self.high:
+            raise ValueError(f"low = high ({self.low:g}): no range to search")
         if self.log and self.low <= 0:
-            raise ValueError("a log-scale range needs low > 0")
+            raise ValueError(f"log: true needs low > 0 (got low {self.low:g}, high {self.high:g})")
         if self.log and self.step is not None:
             raise ValueError("'step' and 'log' cannot be combined")
         if self.type == "int" and (self.low != int(self.low) or self.high != int(self.high)):
@@ -79,7 +83,8 @@ class SamplerConfig(_Strict):
 
 class StudyConfig(_Strict):
     trials: int = Field(30, ge=0)  # finished trials the study should reach (all workers)
-    log_score: bool = True  # optimise log(score), the paper's Eq. 9 transform
+    log_score: bool = True  # optimise log(score): satpose's choice (the paper's Eq. 9 logs
+    # a different score, its detection KDE ratio)
     heartbeat_interval: int = Field(30, ge=1)  # seconds between a running trial's heartbeats
     grace_period: int = Field(120, ge=1)  # seconds without heartbeat before a trial is stale
     max_retry: int = Field(2, ge=0)  # re-queues of a stale (killed) trial
@@ -107,10 +112,32 @@ class TuneConfig(_Strict):
 
 
 def load_tune_config(path: Path | None = None) -> TuneConfig:
-    """Read and validate a tune YAML (the packaged default when ``path`` is None)."""
+    """Read and validate a tune YAML (the packaged default when ``path`` is None); a bad
+    one is a one-line SatposeError naming each bad key."""
     path = Path(path) if path is not None else DEFAULT_CONFIG
     data = read_yaml(path, what="tune config")
     try:
         return TuneConfig.model_validate(data)
     except ValidationError as e:
-        raise SatposeError(format_errors(e, str(path), what="tune config")) from None
+        msg = format_errors(e, str(path), what="tune config").replace("Value error, ", "")
+        raise SatposeError(msg) from None
+
+
+def with_options(
+    cfg: TuneConfig, *, sampler: str | None = None, trial_minutes: float | None = None
+) -> TuneConfig:
+    """``cfg`` with the command line's ``--sampler`` and ``--trial-minutes`` applied."""
+    if sampler is not None:
+        from satpose.tune.sampler import SAMPLERS
+
+        if sampler not in SAMPLERS:
+            raise SatposeError(f"--sampler {sampler!r}: choose one of {', '.join(SAMPLERS)}")
+        cfg = cfg.model_copy(update={"sampler": cfg.sampler.model_copy(update={"name": sampler})})
+    if trial_minutes is not None:
+        if not isinstance(cfg.objective, TrainObjective):
+            raise SatposeError("--trial-minutes: only a train objective has a training to cap")
+        if not trial_minutes > 0:
+            raise SatposeError(f"--trial-minutes {trial_minutes:g}: must be above 0")
+        obj = cfg.objective.model_copy(update={"minutes": float(trial_minutes)})
+        cfg = cfg.model_copy(update={"objective": obj})
+    return cfg

@@ -9,13 +9,50 @@ from __future__ import annotations
 import importlib
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from satpose.errors import SatposeError
 from satpose.tune.config import ParamSpec, PythonObjective, TrainObjective, TuneConfig
 from satpose.tune.space import to_overrides
 
+if TYPE_CHECKING:
+    from satpose.config import TrainConfig
+
 ScoreFn = Callable[[dict[str, Any], Path], float]
+
+
+def check_space(cfg: TuneConfig) -> TrainConfig | None:
+    """Before any trial: the trials' base training config (preset, config file, fixed
+    overrides) resolves, and every space ``key`` is a key that
+    :func:`satpose.config.apply_overrides` accepts; a one-line SatposeError naming the
+    key otherwise. Returns the base config (None for a python objective)."""
+    obj = cfg.objective
+    if not isinstance(obj, TrainObjective):
+        return None
+    from satpose.config import resolve_config
+
+    base = resolve_config(obj.preset, obj.config, obj.overrides)
+    tree = base.to_dict()
+    for name, spec in cfg.space.items():
+        _check_key(tree, f"space.{name}", str(spec.key))
+    return base
+
+
+def _check_key(tree: dict[str, Any], where: str, key: str) -> None:
+    """``key`` names a value of ``tree`` the way ``apply_overrides`` walks it: every part
+    but the last a section (a mapping), the last a key of it."""
+    node: Any = tree
+    parts = key.split(".")
+    for i, part in enumerate(parts):
+        above = ".".join(parts[:i])
+        if not isinstance(node, dict):
+            why = f"{above!r} is not a config section"
+        elif part not in node:
+            why = f"no {part!r} in {above!r}" if i else f"no section {part!r}"
+        else:
+            node = node[part]
+            continue
+        raise SatposeError(f"{where}: key {key!r} is not a training-config key ({why})")
 
 
 def train_score_fn(obj: TrainObjective, space: dict[str, ParamSpec], data: Path) -> ScoreFn:

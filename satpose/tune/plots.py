@@ -18,7 +18,9 @@ from satpose.tune.config import TuneConfig
 from satpose.tune.posterior import (
     StudyGP,
     best_observed,
+    finished_trials,
     fit_study_gp,
+    min_trials,
     stable_optimum,
     value_to_score,
 )
@@ -142,8 +144,9 @@ def plot_slices(gp: StudyGP, optimum: dict, cfg: TuneConfig, path: Path, n: int 
 
 
 def finalise(study: optuna.Study, cfg: TuneConfig, out: Path) -> dict:
-    """The paper's last step and the outputs: results.json, study attributes, trials.csv
-    and the PNG figures in ``out``. Returns the results."""
+    """The paper's last step (Sec. IV.D.9) and the outputs: results.json, study
+    attributes, trials.csv and the PNG figures in ``out``. Returns the results, whose
+    ``not_computed`` says which outputs are missing and why (too few trials)."""
     out = Path(out)
     rows = trial_rows(study, cfg)
     states: dict[str, int] = {}
@@ -162,6 +165,7 @@ def finalise(study: optuna.Study, cfg: TuneConfig, out: Path) -> dict:
         opt = stable_optimum(gp)
         opt["predicted_score"] = value_to_score(opt["predicted_value"], cfg.study.log_score)
         results["stable_optimum"] = opt
+    results["not_computed"] = not_computed(study, cfg, gp is not None)
     for key in ("best_observed", "stable_optimum"):
         if results[key] is not None:
             study.set_user_attr(key, json.loads(json.dumps(results[key], default=_jsonable)))
@@ -173,6 +177,17 @@ def finalise(study: optuna.Study, cfg: TuneConfig, out: Path) -> dict:
     if gp is not None:
         plot_slices(gp, results["stable_optimum"], cfg, out / "posterior_slices.png")
     return results
+
+
+def not_computed(study: optuna.Study, cfg: TuneConfig, fitted: bool) -> dict[str, str]:
+    """The outputs :func:`finalise` could not make, each with why (empty when none)."""
+    if not fitted:
+        have = len(finished_trials(study, cfg.space))
+        why = f"needs >= {min_trials(cfg.space)} complete trials, have {have}"
+        return {"stable_optimum": why, "posterior_slices.png": why}
+    if all(s.type == "categorical" for s in cfg.space.values()):
+        return {"posterior_slices.png": "no numeric hyperparameter to slice along"}
+    return {}
 
 
 def _jsonable(v: Any) -> Any:

@@ -65,13 +65,18 @@ def finished_trials(study: optuna.Study, space: dict[str, ParamSpec]) -> list[Fr
     ]
 
 
+def min_trials(space: dict[str, ParamSpec]) -> int:
+    """Complete trials the final GP needs: d + 1, d the dimension of the transformed
+    space (one per numeric hyperparameter, one per category of a categorical one)."""
+    return int(_SearchSpaceTransform(distributions(space)).bounds.shape[0]) + 1
+
+
 def fit_study_gp(study: optuna.Study, space: dict[str, ParamSpec]) -> StudyGP | None:
-    """The GP over all finished trials, or None with fewer than d + 1 of them."""
+    """The GP over all finished trials, or None with fewer than :func:`min_trials`."""
     trials = finished_trials(study, space)
     trans = _SearchSpaceTransform(distributions(space))
     bounds = torch.from_numpy(trans.bounds).to(torch.float64).T.contiguous()
-    d = bounds.shape[1]
-    if len(trials) < d + 1:
+    if len(trials) < min_trials(space):
         return None
     x = torch.from_numpy(np.stack([trans.transform(t.params) for t in trials]))
     x_unit = ((x - bounds[0]) / (bounds[1] - bounds[0])).to(torch.float64)

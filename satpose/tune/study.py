@@ -18,6 +18,7 @@ interrupted study resumes where it stopped.
 
 from __future__ import annotations
 
+import logging
 import math
 import os
 import socket
@@ -272,7 +273,7 @@ def make_objective(
             raise
         if not math.isfinite(score):
             trial.set_user_attr(FAIL_REASON, f"non-finite score {score}")
-            raise FloatingPointError(f"trial {trial.number}: score is {score}")
+            raise SatposeError(f"trial {trial.number}: non-finite score {score}")
         trial.set_user_attr(SCORE, score)
         return math.log(max(score, 1e-300)) if cfg.study.log_score else score
 
@@ -309,15 +310,27 @@ def _report(cfg: TuneConfig, write: Callable[[str], None]) -> Callable[..., None
     return callback
 
 
+def _not_reported(record: logging.LogRecord) -> bool:
+    """Whether Optuna's warning about a failed trial says more than the study's own
+    line: not for a SatposeError (one line, no traceback) nor the 'failed with value'
+    echo; other exceptions keep their traceback."""
+    exc = record.exc_info[1] if record.exc_info else None
+    return not (isinstance(exc, SatposeError) or " failed with value " in record.getMessage())
+
+
 @contextmanager
 def _optuna_quiet() -> Iterator[None]:
-    """Optuna's per-trial INFO lines off (the study prints its own), restored after:
-    the verbosity is process-wide, so a library call must not leave it changed."""
+    """Optuna's per-trial INFO lines and its echo of a failure the study reports off
+    (the study prints its own lines), restored after: the verbosity is process-wide, so
+    a library call must not leave it changed."""
     before = optuna.logging.get_verbosity()
     optuna.logging.set_verbosity(optuna.logging.WARNING)
+    trial_log = logging.getLogger("optuna.study._optimize")
+    trial_log.addFilter(_not_reported)
     try:
         yield
     finally:
+        trial_log.removeFilter(_not_reported)
         optuna.logging.set_verbosity(before)
 
 
