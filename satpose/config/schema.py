@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from satpose.errors import SatposeError
 from satpose.model.config import DetectorConfig, PoseNetConfig
@@ -58,9 +58,26 @@ class DataConfig(_Strict):
     max_train_images: int | None = Field(None, ge=1)  # the paper trains on 12,000
     max_val_images: int | None = Field(None, ge=1)
     hist_match_target: str | None = None  # a split name or image folder (target domain)
-    # training items cut from decoded windows cached once per dataset (docs/training.md)
-    cache: bool = False
+    # a crop dataset's validation crops: another crop folder (None: val_fraction held out)
+    val_data: str | None = None
+    # hard-example mining on a crop dataset: the crops on which the starting weights put
+    # fewer than mine_min_good keypoints within mine_max_px crop pixels, this many more
+    # times in the training set (0: none)
+    mine_copies: int = Field(0, ge=0)
+    mine_max_px: float = Field(4.0, gt=0.0)
+    mine_min_good: int = Field(6, ge=1)
     augment: AugmentConfig = AugmentConfig()
+
+    @model_validator(mode="before")
+    @classmethod
+    def _retired_keys(cls, data: Any) -> Any:
+        """Configs written before the decoded-window cache was retired carry
+        ``cache: false``: accepted and dropped (``true`` is an error naming it)."""
+        if isinstance(data, dict) and "cache" in data:
+            data = dict(data)
+            if data.pop("cache"):
+                raise ValueError("data.cache was retired: remove the key")
+        return data
 
 
 class ModelConfig(_Strict):
@@ -87,6 +104,13 @@ class OptimConfig(_Strict):
     # detector alone): the detector gets the rest of a fixed time budget; the logged
     # pose loss is the mean over all steps (0 on the steps without the pose network)
     pose_every: int = Field(1, ge=0)
+    # the schedule's length in steps (None: ``epochs`` full passes); with it, as many
+    # epochs run as the steps need
+    steps: int | None = Field(None, ge=1)
+    # parts kept as they are (no gradients, BatchNorm statistics kept): the pose
+    # network's "backbone", its "transformer" or "keypoints" head, the "detector";
+    # e.g. [backbone, keypoints]: the dual-channel transformer on trained features
+    freeze: list[Literal["backbone", "transformer", "keypoints", "detector"]] = []
 
 
 class LossConfig(_Strict):
@@ -118,6 +142,7 @@ class RuntimeConfig(_Strict):
     checkpoint_every: int = Field(200, ge=1)  # steps
     log_every: int = Field(10, ge=1)  # steps
     val_every: int = Field(1, ge=1)  # epochs
+    val_every_steps: int | None = Field(None, ge=1)  # also every this many steps
     # a fine-tune (``weights``) replaces the weights it started from only where a
     # one-sided paired t-test over the validation images gives a p-value at most this
     # (satpose.training.selection); 1.0: any gain of the validation mean

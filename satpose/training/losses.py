@@ -201,7 +201,7 @@ def pose_loss(
 
 def joint_loss(
     pred: Mapping[str, torch.Tensor],
-    box_pred: torch.Tensor,
+    box_pred: torch.Tensor | None,
     target: Mapping[str, torch.Tensor],
     cfg: LossConfig,
     *,
@@ -212,13 +212,14 @@ def joint_loss(
 
     ``pred`` is the pose network's output (``t`` and ``q`` from the transformer head,
     ``heatmaps`` from the keypoint head: whichever it has), ``box_pred`` the detector's
-    training-mode output (:func:`detector_output_loss`); ``target`` holds ``"t"``,
-    ``"q"``, ``"det_box"`` and, for the keypoint head, ``"kp"`` (crop pixels) and
-    ``"kp_valid"``. The pose term is the transformer's loss plus
+    training-mode output (:func:`detector_output_loss`; None: no detector term);
+    ``target`` holds ``"t"``, ``"q"``, ``"det_box"`` and, for the keypoint head,
+    ``"kp"`` (crop pixels) and ``"kp_valid"``. The pose term is the transformer's loss plus
     ``cfg.keypoint_weight`` times the keypoint loss (its L1 normalised by half the crop
     width). Returns the total and the (detached) pose and detector terms.
     """
-    lp = torch.zeros((), device=target["det_box"].device)
+    device = next(iter(target.values())).device
+    lp = torch.zeros((), device=device)
     if "t" in pred:
         weights = {"t": cfg.t_weight, "q": cfg.q_weight}
         lp = pose_loss(pred, target, weights, rotation_kind=cfg.rotation, beta=cfg.beta)["total"]
@@ -227,6 +228,8 @@ def joint_loss(
         half = 0.5 * hm.shape[-1] * heatmap_stride
         l1, js = keypoint_loss(hm, target["kp"], target["kp_valid"], heatmap_stride, keypoint_sigma)
         lp = lp + cfg.keypoint_weight * (l1 / half + js)
+    if box_pred is None:  # the pose network alone (a crop dataset)
+        return lp, lp.detach(), torch.zeros((), device=device)
     ld = detector_output_loss(
         box_pred,
         target["det_box"],

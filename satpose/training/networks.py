@@ -9,7 +9,7 @@ pass updated are put back.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -43,6 +43,28 @@ def trains_pose(cfg: TrainConfig, step: int) -> bool:
     return bool(every) and step % every == 0
 
 
+def _freeze(pose, detector, parts: Sequence[str], train_detector: bool) -> tuple:
+    """Turn off the gradients of the ``parts`` a run keeps as they are (``optim.freeze``:
+    the pose network's ``backbone`` (all but its heads), a head by name, the
+    ``detector``) and of the detector when the data does not train it. Returns the
+    frozen modules."""
+    heads = getattr(pose, "HEAD_MODULES", {})
+    in_heads = {m for mods in heads.values() for m in mods}
+    frozen: list[torch.nn.Module] = []
+    for part in parts:
+        if part == "backbone":
+            frozen += [m for name, m in pose.named_children() if name not in in_heads]
+        elif part != "detector":
+            if not all(hasattr(pose, m) for m in heads.get(part, ("?",))):
+                raise SatposeError(f"optim.freeze: the pose network has no {part} head")
+            frozen += [getattr(pose, m) for m in heads[part]]
+    if "detector" in parts or not train_detector:
+        frozen.append(detector)
+    for m in frozen:
+        m.requires_grad_(False)
+    return tuple(frozen)
+
+
 def _finite_module(m: torch.nn.Module) -> bool:
     return all(torch.isfinite(p).all() for p in m.state_dict().values() if p.is_floating_point())
 
@@ -66,13 +88,29 @@ class Networks:
     amp_dtype: torch.dtype | None  # float16 autocast (CUDA with runtime.amp), else None
     pose_step: torch.nn.Module
     detector_step: torch.nn.Module
+    frozen: tuple[torch.nn.Module, ...] = ()  # kept in eval mode, no gradients
+    train_detector: bool = True
+    random_heads: tuple[str, ...] = ()  # heads a fine-tune's weights lacked
 
     @classmethod
-    def build(cls, cfg: TrainConfig, device: torch.device, total_steps: int) -> Networks:
-        """Fresh networks (initialised from torch's global generator, detector first)."""
+    def build(
+        cls, cfg: TrainConfig, device: torch.device, total_steps: int, *, detector: bool = True
+    ) -> Networks:
+        """Fresh networks (initialised from torch's global generator, detector first);
+        ``detector=False``: the data trains the pose network alone (a crop dataset);
+        ``optim.freeze`` names the parts kept as they are."""
         fmt = memory_format(cfg.runtime.channels_last)
-        detector = create_detector(cfg.model.detector).to(device, memory_format=fmt)
+        det = create_detector(cfg.model.detector).to(device, memory_format=fmt)
         pose = create_pose_net(cfg.model.pose).to(device, memory_format=fmt)
+        frozen = _freeze(pose, det, cfg.optim.freeze, detector)
+        nets = cls._with_optimiser(cfg, device, total_steps, pose, det)
+        nets.frozen = frozen
+        nets.train_detector = detector and "detector" not in cfg.optim.freeze
+        nets.train_mode()
+        return nets
+
+    @classmethod
+    def _with_optimiser(cls, cfg, device, total_steps, pose, detector) -> Networks:
         det_lr = cfg.optim.detector_lr
         if det_lr is None:  # one pair of groups, as before the detector had its own lr
             optimizer = make_optimizer([*pose.parameters(), *detector.parameters()], cfg)
@@ -83,6 +121,14 @@ class Networks:
         scaler = torch.amp.GradScaler("cuda", enabled=use_amp)
         amp_dtype = torch.float16 if use_amp else None
         return cls(pose, detector, optimizer, scheduler, scaler, amp_dtype, pose, detector)
+
+    def train_mode(self) -> None:
+        """Both networks in training mode, but for the frozen modules (BatchNorm
+        statistics kept): before every step, since validation restores modes whole."""
+        self.pose.train()
+        self.detector.train(self.train_detector)
+        for m in self.frozen:
+            m.eval()
 
     @property
     def schedule(self) -> WarmupCosine:
@@ -98,7 +144,8 @@ class Networks:
         fine-tune): both networks' weights, which must fit this config's networks,
         except for pose-network heads that one side lacks (a head not in the weights
         starts from random weights; one this config does not use is dropped).
-        Returns a line for each such head."""
+        Returns a line for each such head. A run that does not train the detector
+        may start from a pose-network run without one (a crop dataset's)."""
         from satpose.model.weights import load_state_dict_checked, load_weights
         from satpose.zoo import resolve_run
 
@@ -106,6 +153,8 @@ class Networks:
         notes = []
         for kind, module in (("detector", self.detector), ("pose", self.pose)):
             path = run / f"{kind}.safetensors"
+            if kind == "detector" and not self.train_detector and not path.is_file():
+                continue
             state, _ = load_weights(path, kind=kind)
             heads = getattr(module, "HEAD_MODULES", {})
             optional = tuple(m for mods in heads.values() for m in mods)
@@ -113,6 +162,7 @@ class Networks:
             for name, mods in heads.items():
                 if any(m in skipped for m in mods):
                     own = any(hasattr(module, m) for m in mods)
+                    self.random_heads += (name,) if own else ()
                     notes.append(
                         f"{path}: no {name} head in these weights: it starts from random weights"
                         if own
@@ -167,10 +217,10 @@ class Networks:
         from torch.nn.parallel import DistributedDataParallel as DDP
 
         ids = [device.index] if device.type == "cuda" else None
-        for name, m, size in (
-            ("pose_step", self.pose, cfg.model.pose.input_size),
-            ("detector_step", self.detector, cfg.model.detector.input_size),
-        ):
+        steps = [("pose_step", self.pose, cfg.model.pose.input_size)]
+        if self.train_detector:
+            steps.append(("detector_step", self.detector, cfg.model.detector.input_size))
+        for name, m, size in steps:
             unused = has_unused_parameters(m, size)
             setattr(self, name, DDP(m, device_ids=ids, find_unused_parameters=unused))
 
@@ -186,10 +236,11 @@ class Networks:
         with torch.autocast(device.type, dtype=amp, enabled=amp is not None):
             # on the steps without the pose network its loss is 0 and its weights
             # get no gradient (AdamW leaves them as they are)
-            pred = {}
-            if trains_pose(cfg, step):
+            pred, nbox = {}, None
+            if self._trains_pose(cfg, step):
                 pred = self.pose_step(batch["crop_image"].to(device, non_blocking=True))
-            nbox = self.detector_step(batch["det_image"].to(device, non_blocking=True))
+            if self.train_detector:
+                nbox = self.detector_step(batch["det_image"].to(device, non_blocking=True))
         keys = ("t", "q", "det_box", "kp", "kp_valid", "det_mask", "det_mask_valid")
         target = {k: batch[k].to(device) for k in keys if k in batch}
         kcfg = cfg.model.pose.keypoints
@@ -197,6 +248,10 @@ class Networks:
         return joint_loss(
             pred, nbox, target, cfg.loss, heatmap_stride=stride, keypoint_sigma=kcfg.sigma
         )
+
+    def _trains_pose(self, cfg: TrainConfig, step: int) -> bool:
+        """Every step without the detector, else every ``optim.pose_every``-th."""
+        return not self.train_detector or trains_pose(cfg, step)
 
     def _optimise(self, loss: torch.Tensor, grad_clip: float, info: DistInfo) -> bool:
         """Backward pass, clipping and optimiser step; False when the gradients were
@@ -252,4 +307,5 @@ class Networks:
         if not ok:
             return None
         # NaN: this step did not train the pose network (its loss is not 0 there)
-        return loss.item(), lp.item() if trains_pose(cfg, step) else math.nan, ld.item()
+        lp_shown = lp.item() if self._trains_pose(cfg, step) else math.nan
+        return loss.item(), lp_shown, ld.item() if self.train_detector else math.nan

@@ -51,6 +51,8 @@ HISTORY_COLUMNS = (
     "val_share_rot_over_90",
     "val_median_rot_deg_transformer",  # each pose method alone (a network with both
     "val_median_rot_deg_keypoints",  # heads reports the fused pose above)
+    "val_kp_median_px",  # crop datasets: the keypoints' median error (crop pixels)
+    "val_pnp_share",  # and the share of crops with a PnP pose
     "time_s",  # seconds since the run began, earlier (resumed) invocations included
 )
 
@@ -63,6 +65,7 @@ RUN_OUTPUTS = (
     "train_histogram.json",
     "tb",
     "eval",
+    "mined.json",
 )
 
 
@@ -192,5 +195,7 @@ def history_row(
         "val_share_rot_over_90": summary.get("share_rot_over_90"),
         "val_median_rot_deg_transformer": method_rot("transformer"),
         "val_median_rot_deg_keypoints": method_rot("keypoints"),
+        "val_kp_median_px": summary.get("kp_median_px"),
+        "val_pnp_share": summary.get("pnp_share"),
         "time_s": time_s,
     }

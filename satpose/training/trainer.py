@@ -1,11 +1,15 @@
-"""The training loop: detector and pose network trained jointly, one AdamW.
+"""The one training loop: every stage of a model (the detector, the pose network on
+crops at each size, hard-example mining, the transformer head) is a run of it.
 
-Each batch carries, per image, the downscaled whole image with its true box (for
-the detector) and a crop about the jittered true box with its pose targets (for
-the pose network); the loss is ``pose_loss + loss.detector_weight *
-detector_loss``. One loop rather than two phases: the pose network never sees
-the detector's output while training (jittered true boxes stand in for it), so
-the two learn independently and one pass over the data trains both.
+On a dataset of images each batch carries, per image, the downscaled whole image with
+its true box (for the detector) and a crop about the jittered true box with its pose
+targets (for the pose network); the loss is ``pose_loss + loss.detector_weight *
+detector_loss``. One loop rather than two phases: the pose network never sees the
+detector's output while training (jittered true boxes stand in for it), so the two
+learn independently and one pass over the data trains both. On a crop dataset the
+batches hold crops alone and the pose network trains alone
+(:mod:`satpose.training.sources`); ``optim.freeze`` keeps parts as they are (the
+dual-channel transformer trained on a trained backbone and keypoint head).
 
 Exactness: data order comes from :class:`ResumableSampler` (seed, epoch), sample
 randomness from ``(seed, epoch, index)``, dropout from torch's global generator,
@@ -31,10 +35,7 @@ from torch.utils.data import DataLoader
 from tqdm.auto import tqdm
 
 from satpose.config import TrainConfig
-from satpose.data.images import read_gray
-from satpose.data.layout import Dataset
 from satpose.errors import SatposeError
-from satpose.evaluation import evaluate_labels
 from satpose.training import checkpoint as ckpt
 from satpose.training.distributed import (
     ResumableSampler,
@@ -55,8 +56,7 @@ from satpose.training.run_folder import (
 from satpose.training.runtime import resolve_device, seeded_rng
 from satpose.training.schedule import BudgetFitter
 from satpose.training.selection import fine_tune_verdict
-from satpose.training.splits import build_matcher, check_split_images, select_splits
-from satpose.training.torch_data import PoseTrainDataset
+from satpose.training.sources import open_source
 
 __all__ = ["Progress", "TrainResult", "Trainer", "TrainingDiverged", "train_run"]
 
@@ -85,11 +85,7 @@ class Trainer:
         self.minutes = minutes if minutes is not None else cfg.runtime.minutes
         self.show_progress = progress
         self.loss_hook = loss_hook
-        self.ds = Dataset.open(self.data)
-        # every image checked before the first step: one message listing the bad ones
-        self.splits = check_split_images(
-            self.ds, select_splits(self.ds, cfg), skip_bad=skip_bad_images
-        )
+        self.source = open_source(self.data, cfg, skip_bad_images=skip_bad_images)
         self.prog = Progress()
         self.seconds_before = 0.0  # training seconds of earlier invocations (resumed runs)
         self.writer: Any = None  # TensorBoard SummaryWriter, rank 0 only
@@ -109,7 +105,8 @@ class Trainer:
         resuming = broadcast_flag(resuming, self.info)
         barrier(self.info)
         self._build_data()
-        self.nets = Networks.build(self.cfg, self.device, self.total_steps)
+        detector = "detector" in self.source.kinds
+        self.nets = Networks.build(self.cfg, self.device, self.total_steps, detector=detector)
         self.prog.end_step = self.total_steps
         if resuming:
             self.resume()
@@ -125,34 +122,22 @@ class Trainer:
             self._write_records(resuming)
 
     def _build_data(self) -> None:
-        cfg, sp = self.cfg, self.splits
-        matcher = build_matcher(self.ds, cfg.data.hist_match_target)
-        dataset, extra = PoseTrainDataset, {}
-        if cfg.data.cache:
-            from satpose.training.cached_data import cached_dataset
-
-            dataset, extra = cached_dataset(
-                self.ds, sp, cfg, matcher, self.out, self.info, progress=self.show_progress
-            )
-        self.train_ds = dataset(
-            sp.train,
-            sp.train_split.image_path,
-            self.ds.camera,
-            cfg,
-            seed=cfg.seed,
-            matcher=matcher,
-            mask_path=sp.train_split.mask_path,
-            **extra,
-        )
+        cfg = self.cfg
+        for note in self.source.prepare(self.out, self.info.is_main):
+            if self.info.is_main:
+                tqdm.write(note)
+        self.train_ds = self.source.train_dataset()
         bs = cfg.data.batch_size
         if len(self.train_ds) < bs * self.info.world_size:
             raise SatposeError(
-                f"{self.data}: {len(self.train_ds)} training images, "
+                f"{self.data}: {len(self.train_ds)} training items, "
                 f"fewer than one batch of {bs} per process"
             )
         self.sampler = ResumableSampler(self.train_ds, info=self.info, seed=cfg.seed, batch_size=bs)
         self.n_batches = self.sampler.batches_per_epoch()
-        self.total_steps = self.n_batches * cfg.optim.epochs
+        steps = cfg.optim.steps
+        self.total_steps = steps or self.n_batches * cfg.optim.epochs
+        self.epochs = -(-steps // self.n_batches) if steps else cfg.optim.epochs
 
     def resume(self) -> None:
         """Networks, optimiser, progress and RNG states from ``last.ckpt``."""
@@ -174,23 +159,12 @@ class Trainer:
     def _write_records(self, resuming: bool) -> None:
         from torch.utils.tensorboard import SummaryWriter
 
-        sp, camera = self.splits, self.ds.camera
-        record = {
-            "path": str(self.data.resolve()),
-            "layout": self.ds.layout,
-            "camera": camera.to_dict(),
-            "train_split": sp.train_name,
-            "val_split": sp.val_name,
-            "n_train": len(sp.train),
-            "n_val": len(sp.val),
-            "hist_match_target": self.cfg.data.hist_match_target,
-        }
-        if sp.skipped:
-            record["skipped_images"] = [{"file": p.file, "reason": p.reason} for p in sp.skipped]
-            n = len(sp.skipped)
+        record = self.source.record()
+        if record.get("skipped_images"):
+            n = len(record["skipped_images"])
             tqdm.write(f"{self.out}: {n} bad images skipped (dataset.json lists them)")
-        images = [sp.train_split.image_path(lb) for lb in sp.train[:64]]
-        write_run_records(self.out, self.cfg, record, images, read_gray)
+        images = self.source.sample_images()
+        write_run_records(self.out, self.cfg, record, images, lambda im: im)
         purge = self.prog.step if resuming else None
         self.writer = SummaryWriter(str(self.out / "tb"), purge_step=purge)
 
@@ -203,12 +177,14 @@ class Trainer:
         if rt.fit_to_minutes and self.minutes is not None:
             self.fitter = BudgetFitter(self.minutes, self.t_start, self.total_steps, self.n_batches)
         self.last_row = self.prog.history[-1] if self.prog.history else {}
-        if self.cfg.weights and self.prog.step == 0 and not self.prog.history:
+        fresh = self.prog.step == 0 and not self.prog.history
+        if self.cfg.weights and fresh and not self.nets.random_heads:
             # a fine-tune is scored before its first step: it keeps the weights it
-            # started from unless a later validation beats them
+            # started from unless a later validation beats them (but for a head the
+            # weights lacked: random weights are no start to keep)
             self.validate(START_EPOCH, None)
         try:
-            while self.prog.epoch < self.cfg.optim.epochs:
+            while self.prog.epoch < self.epochs:
                 outcome, meter = self._run_epoch()
                 if self._end_epoch(outcome, meter):
                     break
@@ -246,13 +222,14 @@ class Trainer:
             self._loader(),
             total=self.n_batches,
             initial=p.batch_in_epoch,
-            desc=f"epoch {p.epoch + 1}/{self.cfg.optim.epochs}",
+            desc=f"epoch {p.epoch + 1}/{self.epochs}",
             disable=not (self.show_progress and self.info.is_main),
             leave=False,
             dynamic_ncols=True,
         )
         self._t_prev = time.monotonic()
         outcome = ""
+        self._meter = meter
         for batch in bar:
             self._step(batch, meter)
             self._report(bar, meter)
@@ -264,6 +241,7 @@ class Trainer:
 
     def _step(self, batch: dict[str, torch.Tensor], meter: LossMeter) -> None:
         p = self.prog
+        self.nets.train_mode()
         losses = self.nets.train_step(
             batch, self.cfg, self.device, self.info, step=p.step, loss_hook=self.loss_hook
         )
@@ -311,9 +289,12 @@ class Trainer:
             self._refit(self.fitter)
         if p.step >= p.end_step:
             return "done"
+        validated = bool(rt.val_every_steps) and p.step % rt.val_every_steps == 0
+        if validated:
+            self.validate(p.epoch, self._meter)
         if time_up or max_up:
-            return "minutes" if time_up else "max_steps"
-        if p.step % rt.checkpoint_every == 0:
+            return ("minutes" if time_up else "max_steps") + (" validated" if validated else "")
+        if validated or p.step % rt.checkpoint_every == 0:
             self.save()
         return ""
 
@@ -329,7 +310,7 @@ class Trainer:
 
     def _end_epoch(self, outcome: str, meter: LossMeter) -> bool:
         """Validate and checkpoint after :meth:`_run_epoch`; True when the run stops."""
-        p, epochs = self.prog, self.cfg.optim.epochs
+        p, epochs = self.prog, self.epochs
         if outcome == "done":
             # the fitted schedule may end mid-epoch: that epoch's validation is the last
             ep = p.epoch if p.batch_in_epoch < self.n_batches else epochs - 1
@@ -338,14 +319,16 @@ class Trainer:
             self.save(finished=True)
             return True
         if outcome:
+            outcome, _, validated = outcome.partition(" ")
             self.stopped_by = outcome
-            if outcome == "minutes" and p.batch_in_epoch < self.n_batches:
+            if outcome == "minutes" and p.batch_in_epoch < self.n_batches and not validated:
                 self.validate(p.epoch, meter)
             self.save()
             return True
         ep_done = p.epoch
         p.epoch, p.batch_in_epoch = p.epoch + 1, 0
-        if (ep_done + 1) % self.cfg.runtime.val_every == 0 or p.epoch >= epochs:
+        rt = self.cfg.runtime
+        if (not rt.val_every_steps and (ep_done + 1) % rt.val_every == 0) or p.epoch >= epochs:
             self.validate(ep_done, meter)
         self.save(finished=p.epoch >= epochs)
         return False
@@ -357,22 +340,21 @@ class Trainer:
         (without ``meter``, before any training: no losses)."""
         self.nets.sync_buffers(self.info)  # BatchNorm statistics: rank 0's everywhere
         t_val = time.monotonic()
-        cfg, sp = self.cfg, self.splits
-        nets = self.nets
-        model = (nets.detector, nets.pose)
-        summ, rows = evaluate_labels(model, sp.val, sp.val_split, self.ds.camera, cfg, self.device)
+        cfg, nets = self.cfg, self.nets
+        summ, rows = self.source.validate(nets, self.device)
         if self.fitter is not None:
             self.fitter.add_validation(time.monotonic() - t_val)
         p, score, iou = self.prog, summ["speed_score"], summ["table2"]["mean_iou"]
         score_ok = score is not None and math.isfinite(score)
         iou_ok = iou is not None and math.isfinite(iou)
         kinds: list[str] = []
+        detector = "detector" in self.source.kinds
         if score_ok and score < p.best_score and self._real_gain(rows, "score_speed", epoch):
             p.best_score, p.best_epoch = float(score), epoch
-            kinds += ["pose"] if iou is not None else ["pose", "detector"]
+            kinds += ["pose", "detector"] if iou is None and detector else ["pose"]
         # the detector is kept by its own measure: the pose network's score from random
         # weights says nothing about the boxes
-        if iou_ok and iou > p.best_iou and self._real_gain(rows, "iou", epoch):
+        if detector and iou_ok and iou > p.best_iou and self._real_gain(rows, "iou", epoch):
             p.best_iou = float(iou)
             kinds.append("detector")
         if epoch == START_EPOCH:
@@ -427,7 +409,7 @@ class Trainer:
             run_dir=self.out,
             steps=p.step,
             nonfinite_skipped=p.nonfinite_skipped,
-            finished=p.epoch >= self.cfg.optim.epochs,
+            finished=p.epoch >= self.epochs,
             stopped_by=self.stopped_by,
             models={"pose": self.nets.pose, "detector": self.nets.detector},
         )

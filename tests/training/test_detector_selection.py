@@ -54,13 +54,13 @@ def test_a_fine_tune_keeps_its_starting_weights_unless_an_epoch_beats_them(
     import torch
 
     from satpose.model.weights import load_weights
-    from satpose.training import trainer
+    from satpose.training import sources
     from satpose.training.api import train
 
     data, start = tiny_run
     scores, ious, spread, p_max, kept = FINE_TUNE_CASES[case]
     scores, ious = list(scores), list(ious)
-    real = trainer.evaluate_labels
+    real = sources.evaluate_labels
     done = [0]
 
     def scripted(*args, **kwargs):
@@ -80,7 +80,7 @@ def test_a_fine_tune_keeps_its_starting_weights_unless_an_epoch_beats_them(
         t2 = {**summ["table2"], "mean_iou": iou}
         return {**summ, "speed_score": score, "table2": t2}, per
 
-    monkeypatch.setattr(trainer, "evaluate_labels", scripted)
+    monkeypatch.setattr(sources, "evaluate_labels", scripted)
     run = tmp_path / "ft"
     cfg = tiny_config(
         **{

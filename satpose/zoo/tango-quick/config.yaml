@@ -11,7 +11,6 @@ data:
   max_train_images: null
   max_val_images: 100
   hist_match_target: null
-  cache: false
   augment:
     enabled: true
     blur_sigma: 1.0

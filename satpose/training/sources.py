@@ -1,0 +1,205 @@
+"""What a run trains on: a SPEED-layout dataset of images (both networks) or a crop
+dataset (the pose network alone). The trainer's loop, checkpoint, selection and
+history are the same for both; a source gives the training items, the validation,
+the record written to ``dataset.json`` and which networks it selects.
+
+- :class:`ImageSource`: the labelled images of a dataset's splits
+  (:mod:`satpose.training.splits`), items of
+  :class:`~satpose.training.torch_data.PoseTrainDataset`, validated through the whole
+  pipeline (detector + crop + pose network, :func:`satpose.evaluation.evaluate_labels`).
+- :class:`CropSource`: the crops of a crop folder (:mod:`satpose.data.crops`), items of
+  :class:`~satpose.training.crop_data.CropTrainDataset`, validated on crops
+  (:func:`~satpose.training.crop_data.evaluate_crops`): ``data.val_data`` (another
+  crop folder) or ``data.val_fraction`` of the crops held out. With
+  ``data.mine_copies`` the crops on which the starting weights find too few
+  keypoints are repeated that many more times (hard-example mining, once per run:
+  ``mined.json`` in the run folder).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from satpose.config import TrainConfig
+from satpose.errors import SatposeError
+from satpose.evaluation import evaluate_labels
+from satpose.fileio import atomic_write_text, read_json
+
+MINED = "mined.json"
+
+
+class ImageSource:
+    """A SPEED / SPEED+ layout dataset's labelled images."""
+
+    kinds = ("pose", "detector")  # the networks its validation selects
+
+    def __init__(self, data: Path, cfg: TrainConfig, *, skip_bad_images: bool = False) -> None:
+        from satpose.data.layout import Dataset
+        from satpose.training.splits import check_split_images, select_splits
+
+        self.data, self.cfg = Path(data), cfg
+        self.ds = Dataset.open(self.data)
+        # every image checked before the first step: one message listing the bad ones
+        self.splits = check_split_images(
+            self.ds, select_splits(self.ds, cfg), skip_bad=skip_bad_images
+        )
+
+    def train_dataset(self):
+        from satpose.training.splits import build_matcher
+        from satpose.training.torch_data import PoseTrainDataset
+
+        sp, cfg = self.splits, self.cfg
+        return PoseTrainDataset(
+            sp.train,
+            sp.train_split.image_path,
+            self.ds.camera,
+            cfg,
+            seed=cfg.seed,
+            matcher=build_matcher(self.ds, cfg.data.hist_match_target),
+            mask_path=sp.train_split.mask_path,
+        )
+
+    def prepare(self, out: Path, is_main: bool) -> list[str]:
+        """Nothing to prepare; lines to print (none)."""
+        return []
+
+    def validate(self, nets, device) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+        sp, model = self.splits, (nets.detector, nets.pose)
+        return evaluate_labels(model, sp.val, sp.val_split, self.ds.camera, self.cfg, device)
+
+    def record(self) -> dict[str, Any]:
+        sp = self.splits
+        record = {
+            "path": str(self.data.resolve()),
+            "layout": self.ds.layout,
+            "camera": self.ds.camera.to_dict(),
+            "train_split": sp.train_name,
+            "val_split": sp.val_name,
+            "n_train": len(sp.train),
+            "n_val": len(sp.val),
+            "hist_match_target": self.cfg.data.hist_match_target,
+        }
+        if sp.skipped:
+            record["skipped_images"] = [{"file": p.file, "reason": p.reason} for p in sp.skipped]
+        return record
+
+    def sample_images(self, n: int = 64) -> list[np.ndarray]:
+        """Some training images (8-bit), for the run's gray-level histogram."""
+        from satpose.data.images import read_gray
+
+        sp = self.splits
+        return [read_gray(sp.train_split.image_path(lb)) for lb in sp.train[:n]]
+
+
+class CropSource:
+    """A crop folder's crops (see the module doc)."""
+
+    kinds = ("pose",)
+
+    def __init__(self, data: Path, cfg: TrainConfig, *, skip_bad_images: bool = False) -> None:
+        from satpose.data.crops import read_crops
+
+        self.data, self.cfg = Path(data), cfg
+        d = cfg.data
+        self.crops = read_crops(self.data)
+        want = tuple(int(v) for v in cfg.model.pose.input_size)
+        if want != (self.crops.size, self.crops.size):
+            raise SatposeError(
+                f"{self.data}: {self.crops.size} px crops, but model.pose.input_size is "
+                f"{want[0]}x{want[1]} (--set model.pose.input_size=[{self.crops.size},"
+                f"{self.crops.size}] or crops of that size)"
+            )
+        rng = np.random.default_rng([cfg.seed, 1234])
+        if d.val_data:
+            self.val = read_crops(Path(d.val_data))
+            if self.val.size != self.crops.size:
+                raise SatposeError(f"{d.val_data}: {self.val.size} px crops, not {self.crops.size}")
+            self.train_idx = np.arange(len(self.crops))
+        else:
+            order = rng.permutation(len(self.crops))
+            n_val = max(1, int(round(d.val_fraction * len(self.crops))))
+            if len(self.crops) - n_val < 1:
+                raise SatposeError(f"{self.data}: too few crops to hold out a validation set")
+            self.val = self.crops.subset(np.sort(order[:n_val]))
+            self.train_idx = np.sort(order[n_val:])
+        if d.max_train_images is not None and len(self.train_idx) > d.max_train_images:
+            keep = np.sort(rng.permutation(len(self.train_idx))[: d.max_train_images])
+            self.train_idx = self.train_idx[keep]
+        if d.max_val_images is not None and len(self.val) > d.max_val_images:
+            self.val = self.val.subset(np.arange(d.max_val_images))
+        self.n_hard = 0
+
+    def train_dataset(self):
+        from satpose.training.crop_data import CropTrainDataset
+
+        return CropTrainDataset(self.crops, self.cfg, seed=self.cfg.seed, indices=self.train_idx)
+
+    def prepare(self, out: Path, is_main: bool) -> list[str]:
+        """Hard-example mining with the starting weights (``data.mine_copies``), once
+        per run: the hard crops' indices are kept in ``RUN/mined.json``. Returns lines
+        to print."""
+        d = self.cfg.data
+        if not d.mine_copies:
+            return []
+        path = Path(out) / MINED
+        if path.is_file():
+            hard = np.asarray(read_json(path)["hard"], dtype=np.int64)
+        else:
+            hard = self._mine()
+            if is_main:
+                record = {"max_px": d.mine_max_px, "min_good": d.mine_min_good}
+                atomic_write_text(path, json.dumps(record | {"hard": hard.tolist()}) + "\n")
+        self.n_hard = len(hard)
+        n = len(self.train_idx)
+        self.train_idx = np.concatenate([self.train_idx, *([hard] * d.mine_copies)])
+        share = len(hard) / max(n, 1)
+        return [f"{out}: {len(hard)} of {n} crops hard ({share:.1%}), {d.mine_copies} more copies"]
+
+    def _mine(self) -> np.ndarray:
+        from satpose.training.crop_data import hard_crops, keypoint_net
+
+        d = self.cfg.data
+        if not self.cfg.weights:
+            raise SatposeError("data.mine_copies: mining needs starting weights (--weights)")
+        net = keypoint_net(self.cfg.weights)
+        train = self.crops.subset(self.train_idx)
+        return self.train_idx[hard_crops(net, train, d.mine_max_px, d.mine_min_good)]
+
+    def validate(self, nets, device) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+        from satpose.training.crop_data import evaluate_crops
+
+        return evaluate_crops(nets.pose, self.val, self.cfg)
+
+    def record(self) -> dict[str, Any]:
+        from satpose.data.crops import crop_camera
+
+        return {
+            "path": str(self.data.resolve()),
+            "layout": "crops",
+            "camera": crop_camera(self.crops).to_dict(),
+            "train_split": "crops",
+            "val_split": str(self.cfg.data.val_data or "crops (held out)"),
+            "n_train": int(len(self.train_idx)),
+            "n_val": int(len(self.val)),
+            "n_hard": int(self.n_hard),
+            "hist_match_target": None,
+        }
+
+    def sample_images(self, n: int = 64) -> list[np.ndarray]:
+        return list(self.crops.images[self.train_idx[:n]])
+
+
+def open_source(data: Path, cfg: TrainConfig, *, skip_bad_images: bool = False):
+    """The :class:`CropSource` of a crop folder, else the :class:`ImageSource` of a
+    dataset (SatposeError naming ``data`` when it is neither)."""
+    from satpose.data.crops import is_crop_folder
+
+    cls = CropSource if is_crop_folder(Path(data)) else ImageSource
+    return cls(Path(data), cfg, skip_bad_images=skip_bad_images)
+
+
+__all__ = ["CropSource", "ImageSource", "open_source"]

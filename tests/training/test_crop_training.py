@@ -1,0 +1,213 @@
+"""Training the pose network on a crop dataset with the one trainer: the crops agree
+with full renders and with the dataset they are cut from, every stage of the shipped
+recipe (keypoints, transformer on the frozen rest, hard-example mining) trains and
+resumes, and the run ships with another run's detector."""
+
+from __future__ import annotations
+
+import csv
+
+import cv2
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+pytest.importorskip("moderngl")
+
+from satpose.data import crops as cd  # noqa: E402
+from satpose.render.crops import render_shards  # noqa: E402
+
+
+def _cfg(tiny_config, **extra):
+    base = {"optim.steps": 4, "runtime.val_every_steps": 2, "data.batch_size": 4}
+    return tiny_config(**{**base, **extra})
+
+
+@pytest.fixture(scope="module")
+def crop_sets(tmp_path_factory):
+    """``(train crops, validation crops)``: 16 and 4 rendered 48-px crops."""
+    base = tmp_path_factory.mktemp("crops")
+    render_shards(base / "train", seed=1, n=16, shard=8, crop=48)
+    render_shards(base / "val", seed=2, n=4, shard=4, crop=48)
+    return base / "train", base / "val"
+
+
+def test_rendered_crops_are_the_crops_of_full_renders(tmp_path):
+    from satpose.geometry import Camera, CropTransform, apply_crop
+    from satpose.render import Renderer
+    from satpose.render.scene import SYNTHETIC, sample_pose, sample_scene
+
+    size, seed = (480, 300), 5
+    (shard,) = render_shards(tmp_path, seed=seed, n=3, shard=3, crop=64, size=size)
+    d = np.load(shard)
+    cam = Camera.speed().scaled(*size)
+    ren = Renderer(cam)
+    for j in range(3):
+        rng = np.random.default_rng([seed, j])
+        q, r = sample_pose(rng, cam)
+        np.testing.assert_allclose(np.r_[q, r], np.r_[d["q"][j], d["r"][j]])
+        full, mask = ren.render(q, r, sample_scene(rng, cam, SYNTHETIC))
+        window = CropTransform(*d["crop"][j], 64, 64)
+        cut = apply_crop(full, window)
+        a, b = (
+            cv2.GaussianBlur(x.astype(np.float32) / 255, (0, 0), 2.0) for x in (cut, d["images"][j])
+        )
+        assert np.corrcoef(a.ravel(), b.ravel())[0, 1] > 0.9, j
+        assert np.abs(a - b).mean() < 0.03, j
+        # the mask is the full render's mask in the crop's window
+        m_full, m_crop = apply_crop(mask, window) > 127, d["masks"][j] > 127
+        assert (m_full == m_crop).mean() > 0.97, j
+        assert np.isfinite(d["kp"][j]).all()
+    ren.release()
+    with pytest.raises(ValueError, match="larger"):
+        Renderer(cam).use_camera(Camera(cam.fx, cam.fy, 0.0, 0.0, 2000, 2000))
+
+
+def test_cut_crops_are_windows_about_the_true_boxes_of_a_dataset(speed_dataset, tmp_path):
+    from satpose.data.boxes import label_box_at
+    from satpose.data.images import read_gray
+    from satpose.data.layout import Dataset
+    from satpose.geometry import CropTransform, apply_crop
+
+    shards = cd.cut_shards(speed_dataset, tmp_path, seed=3, limit=5, shard=3, crop=48)
+    assert [p.name for p in shards] == ["shard_3_0000000.npz", "shard_3_0000003.npz"]
+    assert cd.cut_shards(speed_dataset, tmp_path, seed=3, limit=5, shard=3, crop=48) == []
+    ds = Dataset.open(speed_dataset)
+    sp = ds.split("train")
+    crops = cd.read_crops(tmp_path)
+    assert crops.images.shape == (5, 48, 48) and tuple(crops.camera[4:]) == (320, 200)
+    assert crops.masks is not None and crops.masks.max() == 255
+    for j, lb in enumerate(sp.labels[:5]):
+        img = read_gray(sp.image_path(lb))
+        box = label_box_at(lb, ds.camera, (img.shape[1], img.shape[0]))
+        x0, y0, w, h = crops.crop[j]
+        # a square window about the box (jitter: 10 % shift, 15 % scale of 1.25x the side)
+        assert w == h and 1.25 * 0.85 <= w / max(box[2] - box[0], box[3] - box[1]) <= 1.25 * 1.15
+        centre = np.array([(box[0] + box[2]) / 2, (box[1] + box[3]) / 2])
+        assert np.all(np.abs(np.array([x0, y0]) + w / 2 - 0.5 - centre) <= 0.1 * w + 1)
+        window = CropTransform(x0, y0, w, h, 48, 48)
+        np.testing.assert_array_equal(crops.images[j], apply_crop(img, window))
+        full = window.to_full(crops.kp[j].astype(np.float64))
+        np.testing.assert_allclose(full, np.asarray(lb.extra["keypoints"]), atol=1e-3)
+    np.testing.assert_allclose(crops.q, np.stack([lb.q for lb in sp.labels[:5]]))
+
+
+def test_bad_crop_folders_are_one_line_errors(tmp_path, crop_sets, tiny_config):
+    from satpose.errors import SatposeError
+    from satpose.training.api import train
+
+    train_dir, _ = crop_sets
+    render_shards(tmp_path / "v64", seed=2, n=2, shard=2, crop=64)
+    with pytest.raises(SatposeError, match="64 px crops, not 48"):
+        train(
+            train_dir,
+            tmp_path / "bad",
+            _cfg(tiny_config, **{"data.val_data": str(tmp_path / "v64")}),
+        )
+    with pytest.raises(SatposeError, match="48 px crops, but model.pose.input_size is 64x64"):
+        train(train_dir, tmp_path / "bad", _cfg(tiny_config, **{"model.pose.input_size": [64, 64]}))
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(SatposeError, match="no crop shards"):
+        cd.read_crops(tmp_path / "empty")
+    assert not (tmp_path / "bad").exists()  # bad input leaves no run folder behind
+
+
+def test_keypoint_stage_trains_resumes_and_selects_on_crops(tmp_path, crop_sets, tiny_config):
+    from satpose.training.api import train
+
+    train_dir, val_dir = crop_sets
+    kw = {"model.pose.heads": ["keypoints"], "data.val_data": str(val_dir)}
+    run = tmp_path / "kp"
+    first = train(
+        train_dir, run, _cfg(tiny_config, **kw, **{"runtime.max_steps": 2}), progress=False
+    )
+    assert first.steps == 2 and not first.finished
+    saved = torch.load(run / "checkpoints" / "last.ckpt", weights_only=True)
+    res = train(train_dir, run, _cfg(tiny_config, **kw), progress=False)
+    assert res.steps == 4 and res.finished
+    rows = list(csv.DictReader((run / "history.csv").open()))
+    assert [r["step"] for r in rows] == ["2", "4"]
+    assert all(float(r["val_kp_median_px"]) > 0 for r in rows)
+    assert all(0.0 <= float(r["val_pnp_share"]) <= 1.0 for r in rows)
+    assert not (run / "detector.safetensors").exists()  # the detector is not trained here
+    assert (run / "pose.safetensors").is_file()
+    again = torch.load(run / "checkpoints" / "last.ckpt", weights_only=True)
+    weights = [
+        k for k in saved["pose"] if not k.endswith(("running_mean", "running_var", "tracked"))
+    ]
+    assert any(not torch.equal(again["pose"][k], saved["pose"][k]) for k in weights)
+    # resumed == uninterrupted, bit for bit
+    whole = tmp_path / "whole"
+    train(train_dir, whole, _cfg(tiny_config, **kw), progress=False)
+    end = torch.load(whole / "checkpoints" / "last.ckpt", weights_only=True)
+    assert all(torch.equal(end["pose"][k], again["pose"][k]) for k in end["pose"])
+
+
+def test_transformer_stage_on_the_frozen_rest_then_ships(tmp_path, crop_sets, tiny_config):
+    from satpose.config import load_preset
+    from satpose.fileio import atomic_write_text
+    from satpose.inference.torch_backend import load_run
+    from satpose.model import create_detector
+    from satpose.model.weights import load_weights, save_weights
+    from satpose.training.api import train
+    from satpose.zoo.ship import ship
+
+    train_dir, val_dir = crop_sets
+    kp = tmp_path / "kp"
+    kw = {"data.val_data": str(val_dir)}
+    train(
+        train_dir,
+        kp,
+        _cfg(tiny_config, **kw, **{"model.pose.heads": ["keypoints"]}),
+        progress=False,
+    )
+    tq = tmp_path / "tq"
+    stage = {"weights": str(kp), "optim.freeze": ["backbone", "keypoints"], **kw}
+    res = train(train_dir, tq, _cfg(tiny_config, **stage), progress=False)
+    # the head started from random weights: no start validation to keep
+    assert [r["epoch"] for r in res.history][0] != -1
+    kp_state = load_weights(kp / "pose.safetensors", kind="pose")[0]
+    tq_state = load_weights(tq / "pose.safetensors", kind="pose")[0]
+    assert any(k.startswith("translation.") for k in tq_state)
+    for k, v in kp_state.items():  # the backbone and keypoint head did not move
+        assert torch.equal(v, tq_state[k]), k
+    det_run = tmp_path / "det"
+    det_run.mkdir()
+    cfg = load_preset("quick")
+    atomic_write_text(det_run / "config.yaml", cfg.to_yaml())
+    det = create_detector(cfg.model.detector)
+    conf = cfg.model.detector.model_dump(mode="json")
+    save_weights(det_run / "detector.safetensors", det.state_dict(), kind="detector", config=conf)
+    folder = ship(
+        tq, "kp", {"summary": "test"}, dest=tmp_path / "zoo" / "kp", detector_from=det_run
+    )
+    pipeline, config, camera = load_run(folder)
+    assert list(config.model.pose.heads) == ["transformer", "keypoints"]
+    assert camera.size == (960, 600)
+
+
+def test_mining_repeats_the_crops_whose_keypoints_are_off(tmp_path, crop_sets, tiny_config):
+    from satpose.errors import SatposeError
+    from satpose.fileio import read_json
+    from satpose.training.api import train
+    from satpose.training.crop_data import hard_crops, keypoint_net
+
+    train_dir, val_dir = crop_sets
+    kw = {"data.val_data": str(val_dir), "model.pose.heads": ["keypoints"]}
+    kp = tmp_path / "kp"
+    train(train_dir, kp, _cfg(tiny_config, **kw), progress=False)
+    net = keypoint_net(str(kp))
+    crops = cd.read_crops(train_dir)
+    hard = hard_crops(net, crops, max_px=10.0, min_good=3)
+    inside = ((crops.kp >= -0.5) & (crops.kp <= 47.5)).all(-1).sum(1)
+    assert set(hard) >= set(np.flatnonzero(inside < 3))  # too few inside: always hard
+    assert len(hard_crops(net, crops, max_px=1e9, min_good=1)) == int((inside < 1).sum())
+    mined = tmp_path / "mined"
+    stage = {**kw, "weights": str(kp), "data.mine_copies": 2, "data.mine_max_px": 10.0}
+    stage["data.mine_min_good"] = 3
+    train(train_dir, mined, _cfg(tiny_config, **stage), progress=False)
+    record = read_json(mined / "dataset.json")
+    assert read_json(mined / "mined.json")["hard"] == hard.tolist()
+    assert record["n_hard"] == len(hard) and record["n_train"] == 16 + 2 * len(hard)
+    with pytest.raises(SatposeError, match="needs starting weights"):
+        train(train_dir, tmp_path / "m2", _cfg(tiny_config, **{**kw, "data.mine_copies": 1}))
