@@ -39,12 +39,12 @@ def loadavg() -> str:
 def item_rates(cfg, data: Path, n: int, rounds: int) -> dict[str, float]:
     """Items per second of the image and cached datasets (median of ``rounds``)."""
     import numpy as np
+    from satpose.training.cached_data import CachedPoseTrainDataset
+    from satpose.training.window_cache import ensure_window_cache
 
     from satpose.config import apply_overrides
     from satpose.data.layout import Dataset
-    from satpose.training.cached_data import CachedPoseTrainDataset
     from satpose.training.torch_data import PoseTrainDataset
-    from satpose.training.window_cache import ensure_window_cache
 
     ds = Dataset.open(data)
     sp = ds.split(cfg.data.train_split)
@@ -92,7 +92,7 @@ def train_rate(cfg, data: Path, out: Path, cache: bool, steps: int) -> dict[str,
     """Images per second between the first and last logged steps of a short run, and
     each process's CPU seconds per image over the same span."""
     from satpose.config import apply_overrides
-    from satpose.training.trainer import train_run
+    from satpose.training.api import train_run
 
     c = apply_overrides(
         cfg,

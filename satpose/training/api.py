@@ -21,9 +21,11 @@ import math
 from pathlib import Path
 
 from satpose.config import TrainConfig
-from satpose.training.trainer import TrainingDiverged, TrainResult, train_run
+from satpose.training.networks import LossHook
+from satpose.training.runtime import seeded_rng
+from satpose.training.trainer import Trainer, TrainingDiverged, TrainResult
 
-__all__ = ["TrainResult", "TrainingDiverged", "train"]
+__all__ = ["TrainResult", "TrainingDiverged", "train", "train_run"]
 
 
 def train(
@@ -60,3 +62,44 @@ def train(
     if not math.isfinite(result.best_score):
         raise TrainingDiverged(f"{out}: training produced no finite validation SPEED score")
     return result
+
+
+def train_run(
+    data: Path,
+    out: Path,
+    cfg: TrainConfig,
+    *,
+    minutes: float | None = None,
+    resume: bool = True,
+    overwrite: bool = False,
+    progress: bool = True,
+    loss_hook: LossHook | None = None,
+    skip_bad_images: bool = False,
+) -> TrainResult:
+    """Train detector + pose network on dataset ``data`` into run folder ``out``.
+
+    Torch's, NumPy's and Python's global generators are seeded from ``cfg.seed`` for
+    the run and given back as they were (:func:`~satpose.training.runtime.seeded_rng`);
+    thread counts are the caller's (:func:`~satpose.training.runtime.configure_process`).
+    ``loss_hook(step, loss) -> loss`` (tests only) may replace a batch's loss. Bad
+    images end the run before its first step, or are left out with ``skip_bad_images``.
+    The run folder is locked meanwhile: a second run into it is refused.
+    """
+    from contextlib import nullcontext
+
+    from satpose.locks import folder_lock
+
+    with seeded_rng(cfg.seed):
+        trainer = Trainer(
+            data,
+            out,
+            cfg,
+            minutes=minutes,
+            progress=progress,
+            loss_hook=loss_hook,
+            skip_bad_images=skip_bad_images,
+        )
+        main = trainer.info.is_main  # only rank 0 writes the run folder
+        with folder_lock(out, "training into", part="train") if main else nullcontext():
+            trainer.setup(resume=resume, overwrite=overwrite)
+            return trainer.fit()

@@ -53,17 +53,18 @@ from satpose.training.run_folder import (
     write_history,
     write_run_records,
 )
-from satpose.training.runtime import resolve_device, seeded_rng
+from satpose.training.runtime import resolve_device
 from satpose.training.schedule import BudgetFitter
 from satpose.training.selection import fine_tune_verdict
 from satpose.training.sources import open_source
 
-__all__ = ["Progress", "TrainResult", "Trainer", "TrainingDiverged", "train_run"]
+__all__ = ["Progress", "TrainResult", "Trainer", "TrainingDiverged"]
 
 
 class Trainer:
     """One run: :meth:`setup` (run folder, data, networks, resume), then :meth:`fit`
-    (epochs of steps, validations, checkpoints). :func:`train_run` does both."""
+    (epochs of steps, validations, checkpoints); :func:`~satpose.training.api.train_run`
+    does both."""
 
     def __init__(
         self,
@@ -413,44 +414,3 @@ class Trainer:
             stopped_by=self.stopped_by,
             models={"pose": self.nets.pose, "detector": self.nets.detector},
         )
-
-
-def train_run(
-    data: Path,
-    out: Path,
-    cfg: TrainConfig,
-    *,
-    minutes: float | None = None,
-    resume: bool = True,
-    overwrite: bool = False,
-    progress: bool = True,
-    loss_hook: LossHook | None = None,
-    skip_bad_images: bool = False,
-) -> TrainResult:
-    """Train detector + pose network on dataset ``data`` into run folder ``out``.
-
-    Torch's, NumPy's and Python's global generators are seeded from ``cfg.seed`` for
-    the run and given back as they were (:func:`~satpose.training.runtime.seeded_rng`);
-    thread counts are the caller's (:func:`~satpose.training.runtime.configure_process`).
-    ``loss_hook(step, loss) -> loss`` (tests only) may replace a batch's loss. Bad
-    images end the run before its first step, or are left out with ``skip_bad_images``.
-    The run folder is locked meanwhile: a second run into it is refused.
-    """
-    from contextlib import nullcontext
-
-    from satpose.locks import folder_lock
-
-    with seeded_rng(cfg.seed):
-        trainer = Trainer(
-            data,
-            out,
-            cfg,
-            minutes=minutes,
-            progress=progress,
-            loss_hook=loss_hook,
-            skip_bad_images=skip_bad_images,
-        )
-        main = trainer.info.is_main  # only rank 0 writes the run folder
-        with folder_lock(out, "training into", part="train") if main else nullcontext():
-            trainer.setup(resume=resume, overwrite=overwrite)
-            return trainer.fit()

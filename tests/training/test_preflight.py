@@ -91,7 +91,7 @@ def _holder(folder: Path) -> subprocess.Popen:
 
 
 def test_second_run_into_a_folder_is_refused_naming_the_first(clean_data, tmp_path, tiny_config):
-    from satpose.training.trainer import train_run
+    from satpose.training.api import train_run
 
     out = tmp_path / "run"
     proc = _holder(out)

@@ -22,7 +22,7 @@ def _rows(run: Path) -> list[dict]:
 
 
 def test_history_of_a_resumed_epoch_is_the_uninterrupted_one(tmp_path, tiny_config):
-    from satpose.training.trainer import train_run
+    from satpose.training.api import train_run
 
     data = write_example_dataset(
         tmp_path / "ds", layout="speedplus", n_train=6, n_test=2, size=(128, 80)

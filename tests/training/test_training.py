@@ -229,7 +229,7 @@ def test_exact_resume(tiny_data, tmp_path, tiny_config):
     the caller's generators hold, and leaves the caller's process state as it was."""
     import random
 
-    from satpose.training.trainer import train_run
+    from satpose.training.api import train_run
 
     cfg = tiny_config(**{"optim.epochs": 2, "model.pose.dropout": 0.2, "runtime.threads": 2})
     torch.manual_seed(123)
@@ -276,8 +276,7 @@ def test_configure_process_sets_threads_and_seeds(tiny_config):
 
 
 def test_nonfinite_batch_is_skipped(tiny_data, tmp_path, tiny_config):
-    from satpose.training.api import TrainingDiverged
-    from satpose.training.trainer import train_run
+    from satpose.training.api import TrainingDiverged, train_run
 
     cfg = tiny_config(**{"optim.epochs": 1})
 
@@ -329,7 +328,7 @@ def test_ddp_two_processes_gloo(tiny_data, tmp_path, tiny_config):
             torch.set_num_threads(1)
             import torch.distributed as dist
             from satpose.config import load_config
-            from satpose.training.trainer import train_run
+            from satpose.training.api import train_run
             data, out, cfg_file, dump = map(Path, sys.argv[1:5])
             res = train_run(data, out, load_config(cfg_file), progress=False)
             rank = dist.get_rank()
@@ -408,7 +407,7 @@ def test_schedule_fit_to_minutes(monkeypatch):
 def test_paper_preset_runs_on_cpu(tiny_data, tmp_path, tiny_overrides):
     """The GPU preset's code path (AMP requested, the paper's optimiser settings) on
     CPU, with the networks shrunk: AMP is skipped off CUDA and training is float32."""
-    from satpose.training.trainer import train_run
+    from satpose.training.api import train_run
 
     cfg = apply_overrides(
         load_preset("paper"),
