@@ -69,22 +69,22 @@ def command(
     Exit code: 0 every image scored, 1 some failed, 2 none usable, an earlier result
     in the way or bad arguments (and with --strict, any unusable image)."""
     from satpose.evaluation.evaluate import evaluate_run
+
+    res = evaluate_run(
+        run, data, split=split, domain=domain, hist_match=hist_match, out=out, device=device,
+        batch_size=batch_size, strict=strict, tta=tta, overwrite=overwrite,
+    )  # fmt: skip
+    _print_result(res)
+    if res.failed:
+        raise typer.Exit(1)
+
+
+def _print_result(res) -> None:
+    """The failures (stderr), Table II, the groups, the readable images' scores and the
+    files written."""
     from satpose.metrics import PAPER_TABLE2, format_groups, format_table2
     from satpose.metrics.table2 import SCORE_DECIMALS, format_number
 
-    res = evaluate_run(
-        run,
-        data,
-        split=split,
-        domain=domain,
-        hist_match=hist_match,
-        out=out,
-        device=device,
-        batch_size=batch_size,
-        strict=strict,
-        tta=tta,
-        overwrite=overwrite,
-    )
     for name, why in res.failed.items():
         typer.echo(f"failed: {name}: {why}", err=True)
     typer.echo(format_table2(res.summary, compare=PAPER_TABLE2))
@@ -100,5 +100,3 @@ def command(
             f"{format_number(r['speedplus_score'], SCORE_DECIMALS)}"
         )
     typer.echo(f"wrote {res.out_dir / 'per_image.csv'} and {res.out_dir / 'metrics.json'}")
-    if res.failed:
-        raise typer.Exit(1)

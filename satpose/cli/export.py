@@ -10,7 +10,9 @@ import typer
 
 def command(
     run: Path = typer.Argument(
-        ..., help="Trained run folder (from `satpose train`), or a shipped model's name."
+        ...,
+        help="Trained run folder (from `satpose train`), or a shipped model's name (an "
+        "export folder cannot be exported again).",
     ),
     onnx: Path = typer.Option(..., "--onnx", help="Output folder for the ONNX export."),
     opset: int = typer.Option(18, "--opset", help="ONNX opset version."),

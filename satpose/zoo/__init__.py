@@ -1,11 +1,13 @@
 """Shipped models: trained networks that come with the package, usable by name wherever
-a run folder is (``satpose predict tango-quick IMAGES``, ``evaluate``, ``export``,
-``train --weights``).
+a run folder is (``satpose predict tango-quick IMAGES``, ``evaluate``, ``report``,
+``export``, ``train --weights``; :mod:`satpose.inference.load` resolves the name).
 
 A shipped model is a folder ``satpose/zoo/<name>/`` laid out like a run folder
 (``config.yaml``, ``dataset.json``, ``detector.safetensors``, ``pose.safetensors``)
-plus ``card.json``: how it was made (data, command, steps, hours) and what it
-measured. Nothing is downloaded: the weights are package data.
+plus ``card.json``: how it was made (data, command, steps, hours; ``commands``, when
+recorded, the exact command lines as a list) and what it measured. ``satpose ship``
+(:mod:`satpose.zoo.ship`) makes one from a run. Nothing is downloaded: the weights
+are package data.
 """
 
 from __future__ import annotations
