@@ -1,22 +1,17 @@
-"""Training data throughput with and without the window cache (``data.cache``).
+"""Training throughput of `satpose train` on image datasets and on crop datasets.
 
-On a dataset's training split (``--max-images`` of it), with the quick preset and
-``--config`` merged over it:
-
-1. builds the window cache (timed; a second run finds it built);
-2. items per second of the training dataset in one process, from the images and
-   from the cache, in alternating rounds, with the config's augmentation and without
-   it (what is left is decoding, resampling and targets);
-3. with ``--steps``, training images per second of short runs (``runtime.max_steps``)
-   of the same config with ``data.cache`` false and true (``--repeats`` pairs, in
-   the order false, true, true, false, ...), timed between the first and last
-   logged steps (the setup, the cache build and the first steps left out), and the
-   CPU time per image of the main process (the networks) and of its data workers.
+For each ``--data`` folder (a SPEED-layout dataset, or a crop folder written by
+``satpose render --crops`` / ``--cut-from``), with the quick preset and ``--config``
+merged over it: training images per second of short runs (``runtime.max_steps``),
+timed between the first and last logged steps (the setup and the first steps left
+out), and the CPU time per image of the main process (the networks) and of its data
+workers; ``--repeats`` runs each, interleaved (a load trend spreads over all).
 
 Prints numbers with the load averages (``/proc/loadavg``) before and after; writes
 OUT/train_data.json; nothing is asserted.
 
-    python bench/bench_train_data.py --data DATA --config configs/tango-quick-long.yaml
+    python bench/bench_train_data.py --data DATA --data CROPS \
+        --config configs/tango-quick/keypoints-160.yaml --steps 60
 """
 
 from __future__ import annotations
@@ -36,43 +31,6 @@ def loadavg() -> str:
         return "n/a"
 
 
-def item_rates(cfg, data: Path, n: int, rounds: int) -> dict[str, float]:
-    """Items per second of the image and cached datasets (median of ``rounds``)."""
-    import numpy as np
-    from satpose.training.cached_data import CachedPoseTrainDataset
-    from satpose.training.window_cache import ensure_window_cache
-
-    from satpose.config import apply_overrides
-    from satpose.data.layout import Dataset
-    from satpose.training.torch_data import PoseTrainDataset
-
-    ds = Dataset.open(data)
-    sp = ds.split(cfg.data.train_split)
-    labels = [lb for lb in sp.labels if lb.has_pose][: cfg.data.max_train_images]
-    t0 = time.perf_counter()
-    cache = ensure_window_cache(sp, labels, ds.camera, cfg, data / "bench-run", progress=True)
-    out = {"cache_open_or_build_s": time.perf_counter() - t0, "cache_folder": str(cache.folder)}
-    out["cache_bytes"] = sum(f.stat().st_size for f in cache.folder.glob("*.npy"))
-    for aug in (True, False):
-        c = apply_overrides(cfg, {"data.augment.enabled": aug})
-        kw = {"seed": 0, "mask_path": sp.mask_path}
-        sets = {
-            "image": PoseTrainDataset(labels, sp.image_path, ds.camera, c, **kw),
-            "cache": CachedPoseTrainDataset(labels, sp.image_path, ds.camera, c, cache=cache, **kw),
-        }
-        times: dict[str, list[float]] = {k: [] for k in sets}
-        for r in range(rounds):
-            idx = range(r * n, (r + 1) * n)
-            for name, d in sets.items():
-                t = time.perf_counter()
-                for i in idx:
-                    d[i % len(d)]
-                times[name].append(n / (time.perf_counter() - t))
-        for name, v in times.items():
-            out[f"{name}_items_per_s{'' if aug else '_no_augment'}"] = float(np.median(v))
-    return out
-
-
 def _cpu_seconds(pid: int) -> float:
     try:
         f = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
@@ -88,7 +46,7 @@ def _children(pid: int) -> list[int]:
         return []
 
 
-def train_rate(cfg, data: Path, out: Path, cache: bool, steps: int) -> dict[str, float]:
+def train_rate(cfg, data: Path, out: Path, steps: int) -> dict[str, float]:
     """Images per second between the first and last logged steps of a short run, and
     each process's CPU seconds per image over the same span."""
     from satpose.config import apply_overrides
@@ -97,7 +55,6 @@ def train_rate(cfg, data: Path, out: Path, cache: bool, steps: int) -> dict[str,
     c = apply_overrides(
         cfg,
         {
-            "data.cache": cache,
             "runtime.max_steps": steps,
             "runtime.log_every": 5,
             "runtime.minutes": None,
@@ -114,7 +71,7 @@ def train_rate(cfg, data: Path, out: Path, cache: bool, steps: int) -> dict[str,
 
     watcher = threading.Thread(target=sample, daemon=True)
     watcher.start()
-    run = out / f"run-cache-{cache}"
+    run = out / f"run-{data.name}"
     train_run(data, run, c, progress=False, overwrite=True)  # no validation: no score
     done.set()
     watcher.join()
@@ -141,13 +98,11 @@ def train_rate(cfg, data: Path, out: Path, cache: bool, steps: int) -> dict[str,
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data", type=Path, required=True, help="a dataset (SPEED layout)")
+    ap.add_argument("--data", type=Path, action="append", required=True, help="repeatable")
     ap.add_argument("--config", type=Path, default=None, help="merged over the quick preset")
     ap.add_argument("--max-images", type=int, default=2000)
-    ap.add_argument("--items", type=int, default=40, help="items per round")
-    ap.add_argument("--rounds", type=int, default=3)
-    ap.add_argument("--steps", type=int, default=0, help="training steps per run (0: none)")
-    ap.add_argument("--repeats", type=int, default=1, help="pairs of runs (false/true), ABBA")
+    ap.add_argument("--steps", type=int, default=60, help="training steps per run")
+    ap.add_argument("--repeats", type=int, default=1, help="runs of each folder, interleaved")
     ap.add_argument("--out", type=Path, default=Path("bench-train-data"))
     args = ap.parse_args(argv)
 
@@ -159,21 +114,11 @@ def main(argv: list[str] | None = None) -> int:
     cfg = resolve_config("quick", args.config)
     cfg = apply_overrides(cfg, {"data.max_train_images": args.max_images})
     args.out.mkdir(parents=True, exist_ok=True)
-    report: dict = {"load_before": loadavg(), "data": str(args.data), "config": str(args.config)}
-    report["items"] = item_rates(cfg, args.data, args.items, args.rounds)
-    it = report["items"]
-    print(f"\nitems per second, one process ({args.items} items x {args.rounds} rounds):")
-    for aug in ("", "_no_augment"):
-        a, b = it[f"image_items_per_s{aug}"], it[f"cache_items_per_s{aug}"]
-        what = "with augmentation" if not aug else "augmentation off"
-        print(f"  {what:<18} image {a:6.1f}   cache {b:6.1f}   ({b / a:.1f}x)")
-    print(f"  cache: {it['cache_bytes'] / 1e6:.0f} MB in {it['cache_folder']}")
-    if args.steps:
-        report["train"] = []
-        order = [False, True, True, False] * args.repeats  # ABBA: a load trend cancels
-        for cache in order[: 2 * args.repeats]:
-            r = train_rate(cfg, args.data, args.out, cache, args.steps)
-            r.update(cache=cache, load=loadavg())
+    report: dict = {"load_before": loadavg(), "config": str(args.config), "train": []}
+    for _ in range(args.repeats):
+        for data in args.data:
+            r = train_rate(cfg, data, args.out, args.steps)
+            r.update(data=str(data), load=loadavg())
             report["train"].append(r)
             cpu = ""
             if "main_cpu_ms_per_image" in r:
@@ -181,10 +126,7 @@ def main(argv: list[str] | None = None) -> int:
                     f"  CPU/image: main {r['main_cpu_ms_per_image']:.0f} ms, "
                     f"workers {r['worker_cpu_ms_per_image']:.0f} ms"
                 )
-            print(
-                f"training, data.cache={str(cache).lower()}: {r['images_per_s']:.2f} img/s"
-                f"{cpu}  (load {r['load']})"
-            )
+            print(f"{data}: {r['images_per_s']:.2f} img/s{cpu}  (load {r['load']})")
     report["load_after"] = loadavg()
     print(f"\nload average before {report['load_before']}, after {report['load_after']}")
     (args.out / "train_data.json").write_text(json.dumps(report, indent=2) + "\n")
