@@ -86,7 +86,7 @@ card=(--detector-from "$work/detector" --dest "$work/tango-quick"
   --summary "the quick preset's networks, rebuilt by scripts/train_tango_quick.sh"
   --data "satpose render (the commands)")
 run ship "$work/pose" tango-quick "${card[@]}" --commands "$log"
-run evaluate "$work/tango-quick" "$work/test" --split test --out "$work/eval"
+run evaluate "$work/tango-quick" "$work/test" --split test --out "$work/eval" --overwrite
 "${sp[@]}" ship "$work/pose" tango-quick "${card[@]}" --commands "$log" \
   --metrics "$work/eval/metrics.json"
 echo "the model: $work/tango-quick (copy into satpose/zoo/ to ship it); Table II: $work/eval"

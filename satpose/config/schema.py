@@ -41,6 +41,8 @@ class AugmentConfig(_Strict):
     blur_noise_p: float = Field(0.5, ge=0.0, le=1.0)
     photometric_p: float = Field(0.5, ge=0.0, le=1.0)  # brightness/contrast, dropout, flare
     rotate_p: float = Field(0.0, ge=0.0, le=1.0)  # in-plane rotation, labels rotated too
+    # the spacecraft composited over a background of data.backgrounds (by its mask)
+    background_p: float = Field(0.0, ge=0.0, le=1.0)
     max_rotate_deg: float = Field(180.0, ge=0.0, le=180.0)
 
 
@@ -58,6 +60,8 @@ class DataConfig(_Strict):
     max_train_images: int | None = Field(None, ge=1)  # the paper trains on 12,000
     max_val_images: int | None = Field(None, ge=1)
     hist_match_target: str | None = None  # a split name or image folder (target domain)
+    # background images for data.augment.background_p (satpose render --backgrounds)
+    backgrounds: str | None = None
     # a crop dataset's validation crops: another crop folder (None: val_fraction held out)
     val_data: str | None = None
     # hard-example mining on a crop dataset: the crops on which the starting weights put

@@ -65,8 +65,10 @@ class CropTrainDataset(Dataset):
         seed: int,
         indices: np.ndarray | None = None,
         train: bool = True,
+        backgrounds=None,
     ) -> None:
         self.crops, self.cfg, self.seed, self.train = crops, cfg, int(seed), train
+        self.backgrounds = backgrounds if crops.masks is not None else None
         self.indices = np.arange(len(crops)) if indices is None else np.asarray(indices)
         self.camera = crop_camera(crops)
         self.warp = train and warps_allowed(cfg) and cfg.data.augment.enabled
@@ -84,6 +86,14 @@ class CropTrainDataset(Dataset):
         rng = np.random.default_rng([self.seed, self.epoch, int(i), 7])
         img, kp, s = c.images[j], c.kp[j].astype(np.float32), c.size
         aug = self.cfg.data.augment
+        rng_bg = np.random.default_rng([self.seed, self.epoch, int(i), 13])
+        swap = self.train and aug.enabled and self.backgrounds is not None
+        if swap and rng_bg.random() < aug.background_p:
+            from satpose.training.background_swap import swap_crop
+
+            window = CropTransform(*c.crop[j], s, s)
+            size = (self.camera.width, self.camera.height)
+            img = swap_crop(img, c.masks[j], window, size, self.backgrounds, rng_bg)
         if self.warp and aug.rotate_p > 0 and rng.random() < aug.rotate_p:
             img, kp = warp_crop(img, kp, rng)
         x = augment_crop(img, aug, rng) if self.train else img.astype(np.float32) / 255.0

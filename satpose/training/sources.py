@@ -32,6 +32,20 @@ from satpose.fileio import atomic_write_text, read_json
 MINED = "mined.json"
 
 
+def background_bank(cfg: TrainConfig):
+    """The :class:`~satpose.training.background_swap.BackgroundBank` of
+    ``data.backgrounds`` (None without one); SatposeError when
+    ``data.augment.background_p`` asks for backgrounds there are none of."""
+    d = cfg.data
+    if d.augment.background_p > 0 and not d.backgrounds:
+        raise SatposeError("data.augment.background_p: give the backgrounds (data.backgrounds)")
+    if not d.backgrounds or d.augment.background_p == 0:
+        return None
+    from satpose.training.background_swap import BackgroundBank
+
+    return BackgroundBank(Path(d.backgrounds))
+
+
 class ImageSource:
     """A SPEED / SPEED+ layout dataset's labelled images."""
 
@@ -61,6 +75,7 @@ class ImageSource:
             seed=cfg.seed,
             matcher=build_matcher(self.ds, cfg.data.hist_match_target),
             mask_path=sp.train_split.mask_path,
+            backgrounds=background_bank(cfg),
         )
 
     def prepare(self, out: Path, is_main: bool) -> list[str]:
@@ -136,7 +151,15 @@ class CropSource:
     def train_dataset(self):
         from satpose.training.crop_data import CropTrainDataset
 
-        return CropTrainDataset(self.crops, self.cfg, seed=self.cfg.seed, indices=self.train_idx)
+        if self.crops.masks is None and self.cfg.data.augment.background_p > 0:
+            raise SatposeError(f"{self.data}: its shards hold no masks for background swaps")
+        return CropTrainDataset(
+            self.crops,
+            self.cfg,
+            seed=self.cfg.seed,
+            indices=self.train_idx,
+            backgrounds=background_bank(self.cfg),
+        )
 
     def prepare(self, out: Path, is_main: bool) -> list[str]:
         """Hard-example mining with the starting weights (``data.mine_copies``), once

@@ -119,6 +119,7 @@ class PoseTrainDataset(Dataset):
         train: bool = True,
         matcher: HistogramMatcher | None = None,
         mask_path=None,
+        backgrounds=None,
     ) -> None:
         self.labels = [lb for lb in labels if lb.has_pose]
         if not self.labels:
@@ -130,6 +131,7 @@ class PoseTrainDataset(Dataset):
         self.train = train
         self.matcher = matcher
         self.mask_path = mask_path
+        self.backgrounds = backgrounds  # a BackgroundBank (data.augment.background_p)
         self.epoch = 0
 
     def set_epoch(self, epoch: int) -> None:
@@ -200,9 +202,17 @@ class PoseTrainDataset(Dataset):
         q_lab, r_lab = label.q, label.r
         aug = d.augment
         rotate = self.train and aug.enabled and aug.rotate_p > 0 and rng.random() < aug.rotate_p
+        # a stream of its own, so that the other draws do not depend on it
+        rng_bg = np.random.default_rng([self.seed, self.epoch, int(i), 13])
+        swap = self.train and aug.enabled and self.backgrounds is not None
+        swap = swap and rng_bg.random() < aug.background_p
         mask = None
-        if rotate or _has_mask_head(self.cfg.model.detector):
+        if rotate or swap or _has_mask_head(self.cfg.model.detector):
             mask = self._mask(label, img.shape)
+        if swap and mask is not None:
+            from satpose.training.background_swap import swap_image
+
+            img = swap_image(img, mask.astype(np.uint8) * 255, self.backgrounds, rng_bg)
         if rotate:
             img, q_lab, r_lab, box, mask = self._rotate(label, img, cam, rng, mask)
         det_item = self._detector_item(i, img, box, mask)

@@ -211,3 +211,68 @@ def test_mining_repeats_the_crops_whose_keypoints_are_off(tmp_path, crop_sets, t
     assert record["n_hard"] == len(hard) and record["n_train"] == 16 + 2 * len(hard)
     with pytest.raises(SatposeError, match="needs starting weights"):
         train(train_dir, tmp_path / "m2", _cfg(tiny_config, **{**kw, "data.mine_copies": 1}))
+
+
+def test_background_swap_keeps_the_spacecraft_and_replaces_the_rest(tmp_path):
+    from satpose.geometry import CropTransform
+    from satpose.training.background_swap import BackgroundBank, composite, swap_crop
+
+    fg = np.full((40, 60), 200, np.uint8)
+    mask = np.zeros((40, 60), np.uint8)
+    mask[10:30, 20:40] = 255
+    bg = np.full((40, 60), 30, np.uint8)
+    out = composite(fg, mask, bg)
+    assert (out[15:25, 25:35] == 200).all()  # inside the mask: the spacecraft
+    assert (out[:5] == 30).all() and (out[:, :10] == 30).all()  # far outside: the background
+    edge = out[10, 20:40]  # the mask's edge blends the two
+    assert ((edge > 30) & (edge < 200)).all()
+    (tmp_path / "bg").mkdir()
+    cv2.imwrite(str(tmp_path / "bg" / "a.png"), np.tile(np.arange(120, dtype=np.uint8), (80, 1)))
+    bank = BackgroundBank(tmp_path / "bg")
+    window = CropTransform(30.0, 20.0, 40.0, 40.0, 20, 20)  # in a 120x80 image
+    crop = swap_crop(np.zeros((20, 20), np.uint8), np.zeros((20, 20), np.uint8), window,
+                     (120, 80), bank, np.random.default_rng(0))  # fmt: skip
+    # no spacecraft: the crop is the background's window (columns 30-70 of the ramp)
+    assert crop.min() >= 30 and crop.max() <= 70 and crop[:, -1].mean() > crop[:, 0].mean()
+
+
+def test_crop_training_swaps_backgrounds_only_when_asked(tmp_path, crop_sets, tiny_config):
+    from satpose.errors import SatposeError
+    from satpose.training.sources import open_source
+
+    train_dir, _ = crop_sets
+    (tmp_path / "bg").mkdir()
+    cv2.imwrite(str(tmp_path / "bg" / "a.png"), np.full((600, 960), 255, np.uint8))
+    cfg = _cfg(tiny_config, **{"data.augment.background_p": 1.0})
+    with pytest.raises(SatposeError, match="data.backgrounds"):
+        open_source(train_dir, cfg).train_dataset()
+    cfg = _cfg(
+        tiny_config, **{"data.augment.background_p": 1.0, "data.backgrounds": str(tmp_path / "bg")}
+    )
+    swapped = open_source(train_dir, cfg).train_dataset()
+    plain = open_source(train_dir, _cfg(tiny_config)).train_dataset()
+    crops = swapped.crops
+    j = int(swapped.indices[0])
+    outside = crops.masks[j] == 0
+    # a white background where the spacecraft is not (augmentation noise aside)
+    assert swapped[0]["crop_image"][0].numpy()[outside].mean() > 0.8
+    assert plain[0]["crop_image"][0].numpy()[outside].mean() < 0.5
+
+
+def test_image_training_swaps_backgrounds_by_the_masks(tmp_path, speed_dataset, tiny_config):
+    from satpose.data.images import read_gray
+    from satpose.training.sources import open_source
+
+    (tmp_path / "bg").mkdir()
+    cv2.imwrite(str(tmp_path / "bg" / "a.png"), np.full((100, 160), 255, np.uint8))  # resized
+    extra = {"data.augment.background_p": 1.0, "data.backgrounds": str(tmp_path / "bg")}
+    extra |= {"model.detector.refine_train_fraction": 0.0, "data.augment.blur_noise_p": 0.0}
+    src = open_source(speed_dataset, tiny_config(**extra))
+    item = src.train_dataset()[0]
+    lb = src.splits.train[0]
+    mask = read_gray(src.splits.train_split.mask_path(lb)) > 127
+    det = item["det_image"][0].numpy()
+    small = cv2.resize(mask.astype(np.float32), det.shape[::-1], interpolation=cv2.INTER_AREA)
+    assert det[small == 0].mean() > 0.95  # all but the spacecraft is the white background
+    plain = open_source(speed_dataset, tiny_config()).train_dataset()[0]["det_image"][0].numpy()
+    assert plain[small == 0].mean() < 0.5
