@@ -27,10 +27,12 @@ def trial_minutes(cfg: TuneConfig, base: TrainConfig | None) -> float | None:
 
 
 def duration(seconds: float) -> str:
-    """``9 h 20 min``, ``45 min``, ``30 s``."""
+    """``9 h 20 min``, ``45 min``, ``1 min 40 s``, ``30 s``."""
     s = round(seconds)
     if s < 60:
         return f"{s} s"
+    if s < 600 and s % 60:
+        return f"{s // 60} min {s % 60} s"
     h, m = divmod(round(s / 60), 60)
     return f"{h} h {m} min" if h and m else f"{h} h" if h else f"{m} min"
 
