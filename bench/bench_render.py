@@ -12,8 +12,15 @@ The targets compare the all-cores dataset rate with the format-1 renderer's: the
 its speed issue measured on the idle 2-core development machine, or with --format1 a
 format-1 source tree measured in the same run (see docs/rendering.md).
 
+  appearances  --appearances speed,random: CPU and wall milliseconds per image of the
+           whole per-image pipeline (scene, render, effects, JPEG, mask, box and
+           visibility) for each appearance at 960x600 (--sizes), their images
+           interleaved in one renderer so that both see the same load, and the ratio
+           against the randomised look's budget (1.5x the speed look).
+
 Usage: python bench/bench_render.py [--sizes 1920x1200,960x600,480x300] [--workers K]
        [--scale 1.0] [--no-stages] [--format1 TREE]
+       python bench/bench_render.py --appearances speed,random [--n 300] [--sizes 960x600]
 """
 
 from __future__ import annotations
@@ -31,6 +38,8 @@ N_IMAGES = {(1920, 1200): 240, (960, 600): 600, (480, 300): 1200}
 #: speed issue measured it (images per second); --format1 measures it in this run.
 FORMAT1_RATE = {(1920, 1200): 5.3, (960, 600): 11.7}
 TARGET_1920, GOAL_1920, TARGET_RATIO = 20.0, 40.0, 10.0
+#: The randomised appearance may cost at most this many times the speed one per image.
+APPEARANCE_BUDGET = 1.5
 
 
 def _scenes(cam, n: int, seed: int = 0):
@@ -166,6 +175,72 @@ def startup(size: tuple[int, int], workers: int) -> float:
     return time.perf_counter() - t
 
 
+def _one_image(renderer, cam, appearance, i: int) -> None:
+    """Everything a worker does for one image but the file writes."""
+    import cv2
+
+    from satpose.render.appearance import draw_scene
+    from satpose.render.camera_effects import apply_camera_effects
+    from satpose.render.layers import mask_png
+    from satpose.render.scene import image_rng, sample_pose
+
+    rng = image_rng(0, "bench", i)
+    q, r = sample_pose(rng, cam)
+    scene = draw_scene(rng, cam, appearance)
+    lay = renderer.layers(q, r, scene)
+    img = apply_camera_effects(lay, scene, cam, renderer.work)
+    cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 95])
+    mask_png(lay)
+    _box_and_visibility(lay, q, r, cam)
+
+
+def appearances(size: tuple[int, int], n: int, names: list[str]) -> dict[str, tuple[float, float]]:
+    """(CPU ms, wall ms) per image of each appearance, the images of all interleaved in
+    one renderer (one rasteriser and OpenCV thread, as a worker), after a warm-up of
+    each (which also builds the randomised Earth's bank and programs)."""
+    import cv2
+
+    from satpose.geometry import Camera
+    from satpose.render.appearance import load_appearance
+    from satpose.render.renderer import Renderer
+
+    os.environ.setdefault("LP_NUM_THREADS", "0")
+    cv2.setNumThreads(0)
+    cam = Camera.speed().scaled(*size)
+    renderer = Renderer(cam)
+    looks = [load_appearance(a) for a in names]
+    cpu = dict.fromkeys(names, 0.0)
+    wall = dict.fromkeys(names, 0.0)
+    for look in looks:
+        for i in range(8):  # warm-up: every Earth family's program
+            _one_image(renderer, cam, look, n + i)
+    for i in range(n):
+        for name, look in zip(names, looks, strict=True):
+            c0, t0 = time.process_time(), time.perf_counter()
+            _one_image(renderer, cam, look, i)
+            cpu[name] += time.process_time() - c0
+            wall[name] += time.perf_counter() - t0
+    renderer.release()
+    return {k: (1000 * cpu[k] / n, 1000 * wall[k] / n) for k in names}
+
+
+def main_appearances(names: list[str], sizes, n: int) -> None:
+    print(f"cpu cores: {os.cpu_count()}, load average: {os.getloadavg()[0]:.2f}")
+    for w, h in sizes:
+        res = appearances((w, h), n, names)
+        base = res[names[0]][0]
+        print(f"{w}x{h}, {n} images each, ms per image (CPU / wall), ratio in CPU time:")
+        for name, (c, t) in res.items():
+            print(f"  {name:10s} {c:7.1f} {t:7.1f}  {c / base:5.2f}x")
+        for name, (c, _) in list(res.items())[1:]:
+            ok = c <= APPEARANCE_BUDGET * base
+            print(
+                f"  {'met    ' if ok else 'NOT met'}  {name}: {c / base:.2f}x {names[0]} "
+                f"(budget {APPEARANCE_BUDGET}x)"
+            )
+    print(f"load average after: {os.getloadavg()[0]:.2f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", default="1920x1200,960x600,480x300")
@@ -178,7 +253,19 @@ def main() -> None:
         help="a source tree of the format-1 renderer (git archive 67ffb25 satpose | "
         "tar -x -C TREE): its all-cores rate, measured after this one's",
     )
+    ap.add_argument(
+        "--appearances",
+        metavar="A,B",
+        help="compare the per-image time of these appearances (the first is the "
+        "baseline), e.g. speed,random; --sizes defaults to 960x600 then",
+    )
+    ap.add_argument("--n", type=int, default=300, help="images per appearance")
     args = ap.parse_args()
+    if args.appearances:
+        sizes_text = args.sizes if args.sizes != ap.get_default("sizes") else "960x600"
+        sizes = [tuple(int(v) for v in s.split("x")) for s in sizes_text.split(",")]
+        main_appearances(args.appearances.split(","), sizes, args.n)
+        return
     sizes = [tuple(int(v) for v in s.split("x")) for s in args.sizes.split(",")]
     k = args.workers
     print(f"cpu cores: {os.cpu_count()}, load average: {os.getloadavg()[0]:.2f}")

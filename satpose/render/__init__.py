@@ -5,6 +5,7 @@ moderngl is imported only when something renders, so importing this package is
 cheap.
 """
 
+from satpose.render.appearance import APPEARANCES, Appearance, draw_scene, load_appearance
 from satpose.render.generate import render_dataset
 from satpose.render.scene import LIGHTBOX, SYNTHETIC, Look, SceneParams, sample_pose, sample_scene
 
@@ -19,13 +20,17 @@ def __getattr__(name: str):
 
 
 __all__ = [
+    "APPEARANCES",
     "LIGHTBOX",
     "SYNTHETIC",
+    "Appearance",
     "Look",
     "RenderLayers",
     "Renderer",
     "SceneParams",
+    "draw_scene",
     "keypoint_visibility",
+    "load_appearance",
     "render_dataset",
     "sample_pose",
     "sample_scene",

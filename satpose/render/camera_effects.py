@@ -1,6 +1,7 @@
 """Camera effects on the linear render: stars, exposure, glare and bloom, the
-paper's Gaussian blur (sigma 1 px at 1920x1200) and white noise (variance 0.0022
-on the [0, 1] scale), then 8-bit quantisation.
+paper's Gaussian blur (sigma 1 px at 1920x1200), vignetting, white noise (variance
+0.0022 on the [0, 1] scale), 8-bit quantisation, then JPEG artefacts when a scene
+asks for them.
 
 Every step but the noise is local, and most of a frame is smooth sky, so the
 effects run on three parts that add up to the full-frame result: the sky (a
@@ -38,6 +39,17 @@ class EffectsWork:
         key = (name, shape, np.dtype(dtype).str)
         if key not in self._arrays:
             self._arrays[key] = np.empty(shape, dtype=dtype)
+        return self._arrays[key]
+
+    def radius2(self, shape: tuple[int, int]) -> np.ndarray:
+        """(H, W) squared distance from the image centre over the half-diagonal's
+        (0 at the centre, 1 at the corners), made once per shape."""
+        key = ("radius2", shape, "<f4")
+        if key not in self._arrays:
+            h, w = shape
+            x = ((np.arange(w) - (w - 1) / 2) ** 2).astype(np.float32)
+            y = ((np.arange(h) - (h - 1) / 2) ** 2).astype(np.float32)
+            self._arrays[key] = (np.add.outer(y, x) / np.float32(x[0] + y[0])).astype(np.float32)
         return self._arrays[key]
 
 
@@ -241,6 +253,12 @@ def _touches(layers: RenderLayers, x0: np.ndarray, y0: np.ndarray) -> np.ndarray
     return hit
 
 
+@lru_cache(maxsize=1)
+def _quantiles() -> np.ndarray:
+    """The 256 quantiles (k + 0.5) / 256 of the standard normal distribution."""
+    return np.array([NormalDist().inv_cdf((k + 0.5) / 256) for k in range(256)])
+
+
 @lru_cache(maxsize=8)
 def noise_table(noise_var: float) -> np.ndarray:
     """A 256-entry table such that the sum of two entries picked by two random bytes
@@ -250,8 +268,7 @@ def noise_table(noise_var: float) -> np.ndarray:
     rescaled to variance ``noise_var / 2``: the sum of two is near-Gaussian (65,536
     equally likely pairs, tails to 3.8 sigma), and drawing it costs two table
     look-ups per pixel instead of a normal deviate (a quarter of the time)."""
-    z = np.array([NormalDist().inv_cdf((k + 0.5) / 256) for k in range(256)])
-    z *= np.sqrt(noise_var / 2.0) / np.sqrt(np.mean(z**2)) * 255.0
+    z = _quantiles() * (np.sqrt(noise_var / 2.0) / np.sqrt(np.mean(_quantiles() ** 2)) * 255.0)
     out = z.astype(np.float32)
     out.flags.writeable = False
     return out
@@ -272,6 +289,25 @@ def _quantise(img: np.ndarray, rng: np.random.Generator, noise_var: float, work)
     return cv2.add(za, zb, dtype=cv2.CV_8U)
 
 
+def vignette(img: np.ndarray, strength: float, work: EffectsWork) -> None:
+    """Darken ``img`` (in place) towards the corners: times ``1 - strength * r**2``,
+    ``r`` the distance from the centre over the half-diagonal."""
+    fall = work.array("vignette", img.shape)
+    np.multiply(work.radius2(img.shape), np.float32(-strength), out=fall)
+    fall += np.float32(1.0)
+    img *= fall
+
+
+def jpeg_artefacts(img: np.ndarray, quality: int) -> np.ndarray:
+    """``img`` (8-bit) through JPEG compression at ``quality`` and back."""
+    import cv2
+
+    ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    if not ok:  # pragma: no cover - OpenCV encodes any 8-bit gray image
+        return img
+    return cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE)
+
+
 def apply_camera_effects(
     layers: RenderLayers, scene: SceneParams, camera: Camera, work: EffectsWork | None = None
 ) -> np.ndarray:
@@ -281,9 +317,10 @@ def apply_camera_effects(
     (``look.blur_sigma`` px at 1920 wide, scaled with the width like a resized
     image), stars on the empty sky (blurred the same way, times the exposure: where
     the tone steps are linear, as in the synthetic look, that is the same as adding
-    them first), white noise of variance ``look.noise_var``, round to 8 bits and
-    clip. All randomness comes from ``scene.seed``; ``work`` keeps scratch arrays
-    between calls.
+    them first), vignetting (``scene.vignette``), white noise of variance
+    ``look.noise_var``, round to 8 bits and clip, then JPEG artefacts at
+    ``scene.jpeg_quality`` (if not 0). All randomness comes from ``scene.seed``;
+    ``work`` keeps scratch arrays between calls.
     """
     look = scene.look
     work = work or EffectsWork()
@@ -295,7 +332,10 @@ def apply_camera_effects(
     if look.stars and scene.earth is None:
         sigma = look.blur_sigma * camera.width / FULL_WIDTH
         add_stars(img, rng, sigma=sigma, gain=scene.exposure, layers=layers)
-    return _quantise(img, rng, look.noise_var, work)
+    if scene.vignette > 0:
+        vignette(img, scene.vignette, work)
+    out = _quantise(img, rng, look.noise_var, work)
+    return jpeg_artefacts(out, scene.jpeg_quality) if scene.jpeg_quality > 0 else out
 
 
 __all__ = [
@@ -303,6 +343,8 @@ __all__ = [
     "add_stars",
     "apply_camera_effects",
     "glare_field",
+    "jpeg_artefacts",
     "noise_table",
     "veiling_glare",
+    "vignette",
 ]

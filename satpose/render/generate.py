@@ -33,12 +33,18 @@ from satpose.data.layout import CAMERA_FILE, split_paths
 from satpose.errors import SatposeError
 from satpose.fileio import atomic_write_bytes, atomic_write_text
 from satpose.geometry import Camera, project_points
-from satpose.locks import entries, locked_dataset
-from satpose.render.scene import LIGHTBOX, SYNTHETIC, Look, image_rng, sample_pose, sample_scene
+from satpose.locks import locked_dataset
+from satpose.render.appearance import SPEED, Appearance, draw_scene, load_appearance
+from satpose.render.folder_state import (
+    MANIFEST,
+    STATE_DIR,
+    prepare,
+    read_manifest,
+    remove_stale_temporaries,
+)
+from satpose.render.scene import LIGHTBOX, SYNTHETIC, Look, image_rng, sample_pose
 from satpose.tango import KEYPOINTS
 
-STATE_DIR = ".render"
-MANIFEST = "manifest.json"
 #: 2: the faster renderer (texture noise, windowed camera effects, table-drawn
 #: sensor noise, 1-bit mask PNGs) draws other pixels than version 1 for a seed.
 FORMAT_VERSION = 2
@@ -66,6 +72,7 @@ class Plan:
     camera: Camera
     seed: int
     splits: dict[str, list[Job]]
+    appearance: Appearance = SPEED  # the look of the synthetic splits (not the lightbox)
 
     def jobs(self) -> list[Job]:
         return [j for js in self.splits.values() for j in js]
@@ -98,9 +105,13 @@ def make_plan(
     size: tuple[int, int],
     seed: int,
     poses: Path | None,
+    appearance: str | Path | Appearance = "speed",
 ) -> Plan:
     """The jobs of a dataset. With ``poses``, the training split renders exactly
-    those poses under their own filenames (``n_train`` is ignored)."""
+    those poses under their own filenames (``n_train`` is ignored). ``appearance``
+    (a name or a YAML file, see :mod:`satpose.render.appearance`) is read first, so
+    a bad one fails before anything is written."""
+    look_of = load_appearance(appearance)
     if layout not in ("speed", "speedplus"):
         raise SatposeError(f"unknown layout {layout!r} (expected 'speed' or 'speedplus')")
     w, h = size
@@ -141,12 +152,12 @@ def make_plan(
             "synthetic/validation": jobs("synthetic/validation", val_names, SYNTHETIC),
             "lightbox/test": jobs("lightbox/test", _names(n_test), LIGHTBOX),
         }
-    return Plan(Path(root), layout, camera, int(seed), splits)  # type: ignore[arg-type]
+    return Plan(Path(root), layout, camera, int(seed), splits, look_of)  # type: ignore[arg-type]
 
 
 def _manifest(plan: Plan, poses: Path | None) -> dict:
     digest = hashlib.sha256(Path(poses).read_bytes()).hexdigest() if poses is not None else None
-    return {
+    out = {
         "format": FORMAT_VERSION,
         "layout": plan.layout,
         "size": [plan.camera.width, plan.camera.height],
@@ -154,6 +165,9 @@ def _manifest(plan: Plan, poses: Path | None) -> dict:
         "splits": {s: len(js) for s, js in plan.splits.items()},
         "poses_sha256": digest,
     }
+    if plan.appearance != SPEED:  # a speed render's manifest is the one it always was
+        out["appearance"] = plan.appearance.to_dict()
+    return out
 
 
 def shard_jobs(jobs: list[Job], shard: tuple[int, int] | None) -> list[Job]:
@@ -193,7 +207,7 @@ def _render_job(renderer, plan: Plan, job: Job) -> Label:
     q, r = sample_pose(rng, camera)
     if job.q is not None:
         q, r = np.asarray(job.q), np.asarray(job.r)
-    scene = sample_scene(rng, camera, LOOKS[job.look])
+    scene = draw_scene(rng, camera, plan.appearance, LOOKS[job.look])
     layers = renderer.layers(q, r, scene)
     from satpose.render.camera_effects import apply_camera_effects
 
@@ -221,6 +235,8 @@ def _render_job(renderer, plan: Plan, job: Job) -> Label:
             "mask": mask_file.relative_to(plan.root).as_posix(),
             "background": scene.background,
             "distance": float(np.linalg.norm(r)),
+            "appearance": plan.appearance.name if job.look == SYNTHETIC.name else job.look,
+            **({"earth_family": scene.earth_family} if scene.earth is not None else {}),
         },
     )
     atomic_write_text(_part_path(plan.root, job), json.dumps(label_to_dict(label, plan.layout)))
@@ -263,28 +279,6 @@ def _done(plan: Plan, job: Job) -> bool:
     )
 
 
-def _remove_stale_temporaries(plan: Plan) -> None:
-    """Delete the temporary files a killed run left behind (``.NAME.XXXX.tmp``).
-
-    Only files older than a minute: another shard writing into the same folder
-    holds its temporaries for milliseconds, and those must stay."""
-    import time
-
-    cutoff = time.time() - 60.0
-    dirs = {plan.root / STATE_DIR / "parts" / split for split in plan.splits}
-    for split in plan.splits:
-        paths = split_paths(plan.root, plan.layout, split)
-        dirs |= {paths.image_dir, paths.mask_dir}
-    for d in dirs:
-        if d.is_dir():
-            for f in d.glob(".*.tmp"):
-                try:
-                    if f.stat().st_mtime < cutoff:
-                        f.unlink()
-                except FileNotFoundError:
-                    pass
-
-
 # -- merging ----------------------------------------------------------------------------
 def merge(plan: Plan, *, strict: bool = False) -> list[str]:
     """Write the label file of every split whose parts are all there; return the
@@ -311,44 +305,6 @@ def merge(plan: Plan, *, strict: bool = False) -> list[str]:
 
 
 # -- the entry point --------------------------------------------------------------------
-def _read_manifest(state: Path) -> dict | None:
-    try:
-        return json.loads(state.read_text())
-    except (OSError, ValueError):
-        return None
-
-
-def _prepare(root: Path, manifest: dict, overwrite: bool) -> None:
-    """Refuse a non-empty folder that is not this same render (unless ``overwrite``,
-    which also drops the parts of an earlier render with other parameters)."""
-    state = root / STATE_DIR / MANIFEST
-    if root.exists() and not root.is_dir():
-        raise SatposeError(f"{root}: exists and is not a directory")
-    if root.is_dir() and entries(root):
-        same = state.is_file() and _read_manifest(state) == manifest
-        if not same and not overwrite:
-            old = _read_manifest(state) if state.is_file() else None
-            if old is not None and old.get("format") != manifest["format"]:
-                raise SatposeError(
-                    f"{root}: holds a render by an older renderer (format {old.get('format')}, "
-                    f"now {manifest['format']}: other pixels for the same seed); render into "
-                    "a new folder, or pass --overwrite to render everything again"
-                )
-            if state.is_file():
-                raise SatposeError(
-                    f"{root}: holds a render with other parameters ({state}); "
-                    "pass --overwrite to render into it anyway"
-                )
-            raise SatposeError(
-                f"{root}: directory is not empty; pass --overwrite to render into it"
-            )
-        if not same:
-            import shutil
-
-            shutil.rmtree(root / STATE_DIR / "parts", ignore_errors=True)
-    atomic_write_text(state, json.dumps(manifest, indent=1) + "\n")
-
-
 @locked_dataset
 def render_dataset(
     out: Path,
@@ -365,6 +321,7 @@ def render_dataset(
     overwrite: bool = False,
     progress: bool = True,
     merge_only: bool = False,
+    appearance: str | Path | Appearance = "speed",
 ) -> Path:
     """Render a synthetic dataset into ``out`` and return ``out``.
 
@@ -375,6 +332,8 @@ def render_dataset(
     is always written, scaled to ``size``. ``shard=(k, n)`` renders the k-th
     (1-based) of n disjoint parts; the label files appear when the last part is
     done (or with ``merge_only=True`` once all are). A rerun resumes.
+    ``appearance``: how the synthetic splits look (``speed``, ``random``,
+    ``heldout`` or a YAML file; :mod:`satpose.render.appearance`).
     """
     out = Path(out)
     plan = make_plan(
@@ -386,20 +345,21 @@ def render_dataset(
         size=size,
         seed=seed,
         poses=poses,
+        appearance=appearance,
     )
     manifest = _manifest(plan, poses)
     if merge_only:
         state = out / STATE_DIR / MANIFEST
         if not state.is_file():
             raise SatposeError(f"{out}: no render to merge ({state} is missing)")
-        if _read_manifest(state) != manifest:
+        if read_manifest(state) != manifest:
             raise SatposeError(f"{state}: was rendered with other parameters than these")
         merge(plan, strict=True)
         return out
-    _prepare(out, manifest, overwrite)
+    prepare(out, manifest, overwrite)
     atomic_write_text(out / CAMERA_FILE, json.dumps(plan.camera.to_json_dict(), indent=1) + "\n")
 
-    _remove_stale_temporaries(plan)
+    remove_stale_temporaries(plan.root, plan.layout, list(plan.splits))
     todo = [j for j in shard_jobs(plan.jobs(), shard) if not _done(plan, j)]
     if todo:
         from tqdm import tqdm

@@ -108,7 +108,8 @@ class Renderer:
         fmt = (vbo, "3f 3f 1f 3f", "in_pos", "in_normal", "in_mat", "in_anchor")
         self._vao = ctx.vertex_array(self._prog, [fmt])
         self._shadow_vao = ctx.vertex_array(self._shadow_prog, [(vbo, "3f 28x", "in_pos")])
-        tri = ctx.buffer(np.array([-1, -1, 3, -1, -1, 3], dtype=np.float32).tobytes())
+        self._tri = tri = ctx.buffer(np.array([-1, -1, 3, -1, -1, 3], dtype=np.float32).tobytes())
+        self._varied = None  # the randomised Earth (earth_shader.VariedEarth), made when needed
         self._earth_vao = ctx.vertex_array(self._earth_prog, [(tri, "2f", "in_xy")])
         self._resolve_vao = ctx.vertex_array(self._resolve_prog, [(tri, "2f", "in_xy")])
         crinkle = textures.crinkle_map()
@@ -121,7 +122,6 @@ class Renderer:
             tex.repeat_x = tex.repeat_y = True
         p = self._prog
         p["shadow_map"].value, p["crinkle_map"].value = 0, 1
-        p["crinkle_freq"].value = 1.0 / textures.CRINKLE_PERIOD_M
         p["min_rod_px"].value = MIN_ROD_PX
         p["depth_ab"].value = ((FAR + NEAR) / (FAR - NEAR), -2.0 * FAR * NEAR / (FAR - NEAR))
         self._earth_prog["bank_a"].value, self._earth_prog["bank_b"].value = 2, 3
@@ -213,6 +213,21 @@ class Renderer:
         return int(min(max(2 ** int(np.ceil(np.log2(max(need, 1.0)))), MIN_SHADOW), SHADOW_SIZE))
 
     # -- rendering ----------------------------------------------------------------------
+    def _earth_program(self, scene: SceneParams) -> tuple:
+        """The Earth's program and vertex array, its textures bound, and its surface's
+        uniforms: the fixed Earth, or the randomised one of ``scene.earth_look``."""
+        e = scene.earth
+        direction, rotation = np.asarray(e.direction), np.asarray(e.rotation).reshape(3, 3)
+        if scene.earth_look is not None:
+            if self._varied is None:
+                from satpose.render.earth_shader import VariedEarth
+
+                self._varied = VariedEarth(self.ctx, shaders.SCREEN_VERT, self._tri)
+            return self._varied.use(scene.earth_look, direction, rotation, e.altitude_km)
+        self._bank[0].use(location=2)
+        self._bank[1].use(location=3)
+        return self._earth_prog, self._earth_vao, textures.earth_chart(direction, rotation)
+
     def _sky(self, scene: SceneParams, sun: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
         """Radiance and Earth coverage of the sky at its resolution, in the output
         camera's pixels (None for a uniform sky)."""
@@ -221,23 +236,21 @@ class Renderer:
 
         if scene.earth is None:
             return None
-        cam, e, s, ep = self._pinhole, scene.earth, self._sky_scale, self._earth_prog
+        cam, e, s = self._pinhole, scene.earth, self._sky_scale
+        ep, vao, uniforms = self._earth_program(scene)
         # exact pixel-centre mapping of a 1/s image: u' = (u + 0.5) / s - 0.5
         ep["K"].value = (cam.fx / s, cam.fy / s, (cam.cx + 0.5) / s - 0.5, (cam.cy + 0.5) / s - 0.5)
         dist = (EARTH_RADIUS_KM + e.altitude_km) / EARTH_RADIUS_KM
         ep["earth_centre"].value = tuple(np.asarray(e.direction) * dist)
-        chart = textures.earth_chart(np.asarray(e.direction), np.asarray(e.rotation).reshape(3, 3))
-        for name, value in chart.items():
+        for name, value in uniforms.items():
             ep[name].write(np.ascontiguousarray(value, dtype=np.float32).tobytes())
         ep["sun"].value = tuple(sun)
         ep["gain"].value = scene.sun_intensity
         ep["background"].value = scene.look.background_level
-        self._bank[0].use(location=2)
-        self._bank[1].use(location=3)
         self.ctx.disable(moderngl.DEPTH_TEST)
         self._sky_fbo.use()
         self._sky_fbo.clear(0.0, 0.0, 0.0, 0.0)
-        self._earth_vao.render(moderngl.TRIANGLES, vertices=3)
+        vao.render(moderngl.TRIANGLES, vertices=3)
         bw, bh = self._sky_size
         raw = self._sky_fbo.read(components=2, dtype="f2")
         sky = np.frombuffer(raw, dtype=np.float16).reshape(bh, bw, 2).astype(np.float32)
@@ -273,6 +286,7 @@ class Renderer:
         p["mat_rod"].value = (look.rod_albedo, look.rod_specular, 30.0)
         p["mat_struct"].value = (look.structure_albedo, 0.3, 20.0)
         p["crinkle"].value = look.mli_crinkle
+        p["crinkle_freq"].value = look.crinkle_scale / textures.CRINKLE_PERIOD_M
         return size
 
     def _spacecraft(self, R, t, sun, scene: SceneParams):
@@ -334,14 +348,18 @@ class Renderer:
         sun = np.asarray(scene.sun, dtype=np.float64)
         sun = sun / np.linalg.norm(sun)
         sky = self._sky(scene, sun)
-        window = rad = cov = zsum = depth = None
         sc = self._spacecraft(R, t, sun, scene)
-        if sc is not None:
-            window, rad, cov, depth = self._to_output(*sc)
-            zsum = sc[3] if depth is None else None
-        if window is None:
-            rad = cov = zsum = np.zeros((0, 0), dtype=np.float32)
-            depth = None
+        return self._layers(scene, sky, None if sc is None else (sc, self._to_output(*sc)))
+
+    def sky_layers(self, scene: SceneParams) -> RenderLayers:
+        """Layers of ``scene``'s background alone (Earth or sky), no spacecraft."""
+        sun = np.asarray(scene.sun, dtype=np.float64)
+        return self._layers(scene, self._sky(scene, sun / np.linalg.norm(sun)), None)
+
+    def _layers(self, scene: SceneParams, sky, sc) -> RenderLayers:
+        """``sc``: the spacecraft's pass and its output-camera form, or None."""
+        none = np.zeros((0, 0), dtype=np.float32)
+        window, rad, cov, depth = (None,) * 4 if sc is None else sc[1]
         return RenderLayers(
             size=self.camera.size,
             sky=None if sky is None else sky[0],
@@ -349,11 +367,11 @@ class Renderer:
             sky_scale=self._sky_scale if sky is not None else 1,
             sky_earth=None if sky is None else sky[1],
             window=window,
-            sc_radiance=rad,
-            sc_coverage=cov,
-            sc_zsum=zsum,
+            sc_radiance=none if window is None else rad,
+            sc_coverage=none if window is None else cov,
+            sc_zsum=none if window is None else (sc[0][3] if depth is None else None),
             z_ref=float(self._prog["z_ref"].value),
-            sc_depth_given=depth,
+            sc_depth_given=None if window is None else depth,
         )
 
     def render(

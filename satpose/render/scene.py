@@ -9,10 +9,14 @@ from __future__ import annotations
 
 import zlib
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from satpose.geometry import Camera, random_quaternions
+
+if TYPE_CHECKING:
+    from satpose.render.earth_look import EarthLook
 
 EARTH_RADIUS_KM = 6371.0
 #: Distance to the spacecraft (m): SPEED's 12,000 training labels span 3.0-40.25 m,
@@ -44,6 +48,7 @@ class Look:
     mli_specular: float = 1.2
     mli_shininess: float = 24.0
     mli_crinkle: float = 0.35  # how strongly the foil's wrinkles tilt its normals
+    crinkle_scale: float = 1.0  # wrinkles per metre, times the default (smaller wrinkles)
     solar_albedo: float = 0.045
     solar_specular: float = 0.8
     solar_shininess: float = 300.0
@@ -117,10 +122,22 @@ class SceneParams:
     exposure: float = 1.0
     glare: float = 0.0  # strength of a veiling glare from the lamp / sun side
     seed: int = 0  # stars, glare and sensor noise
+    #: The randomised Earth's family and parameters (None: the fixed Earth of the
+    #: ``speed`` appearance), used when ``earth`` is in view.
+    earth_look: EarthLook | None = None
+    vignette: float = 0.0  # darkening at the image corners (share lost there)
+    jpeg_quality: int = 0  # JPEG compression artefacts of this quality (0: none)
 
     @property
     def background(self) -> str:
         return "earth" if self.earth is not None else "black"
+
+    @property
+    def earth_family(self) -> str | None:
+        """The family of the Earth in view (``classic``: the fixed Earth), or None."""
+        if self.earth is None:
+            return None
+        return "classic" if self.earth_look is None else self.earth_look.family
 
 
 def split_code(split: str) -> int:
