@@ -51,6 +51,24 @@ def command(
             "--poses", help="A SPEED label file: render exactly its poses as the train split."
         ),
     ] = None,
+    appearance: Annotated[
+        str,
+        typer.Option(
+            "--appearance",
+            help="How the synthetic images look: speed (the fixed SPEED-like look), random "
+            "(Earth families, materials, light and camera drawn per image: training data), "
+            "heldout (the held-out Earth family and materials: measuring generalisation), "
+            "or a YAML file (docs/rendering.md).",
+        ),
+    ] = "speed",
+    backgrounds: Annotated[
+        int,
+        typer.Option(
+            "--backgrounds",
+            help="Also render N backgrounds without the spacecraft (the appearance's Earth "
+            "or stars) into OUT/backgrounds/, for background-swap augmentation.",
+        ),
+    ] = 0,
     overwrite: Annotated[
         bool, typer.Option("--overwrite", help="Write into a non-empty folder anyway.")
     ] = False,
@@ -65,7 +83,8 @@ def command(
     SPEED layout: train.json + test.json; SPEED+ layout: synthetic/train.json,
     synthetic/validation.json and lightbox/test.json (a shifted domain). Every
     label also holds the mask's box, a mask, the projected keypoints and their
-    visibility. An interrupted run resumes when rerun with the same options.
+    visibility, the appearance and the Earth's family. An interrupted run resumes
+    when rerun with the same options.
     """
     from satpose.render import render_dataset
 
@@ -73,8 +92,16 @@ def command(
     if workers < 0:
         raise SatposeError(f"--workers {workers}: must be 0 (all cores) or more")
     n_workers = workers or (os.cpu_count() or 1)
+    from satpose.render.appearance import load_appearance
+
+    look = load_appearance(appearance)  # a bad configuration fails before anything is written
     if train + test == 0 and poses is None:
-        raise SatposeError("nothing to render: give --train N and/or --test M (or --poses)")
+        if backgrounds > 0:
+            _backgrounds(out, backgrounds, layout, (w, h), seed, look, overwrite, progress)
+            return
+        raise SatposeError(
+            "nothing to render: give --train N and/or --test M (or --poses, --backgrounds)"
+        )
     root = render_dataset(
         out,
         n_train=train,
@@ -89,6 +116,7 @@ def command(
         overwrite=overwrite,
         progress=progress,
         merge_only=merge,
+        appearance=look,
     )
     from satpose.data.layout import split_paths
 
@@ -97,3 +125,22 @@ def command(
         typer.echo(f"wrote shard {shard} of {root}; the label files appear with the last shard")
     else:
         typer.echo(f"wrote {root}")
+    if backgrounds > 0 and not merge:
+        _backgrounds(out, backgrounds, layout, (w, h), seed, look, overwrite, progress)
+
+
+def _backgrounds(out, n, layout, size, seed, look, overwrite, progress) -> None:  # noqa: ANN001
+    """``--backgrounds N``: the appearance's Earth and sky without the spacecraft."""
+    from satpose.render.backgrounds import render_backgrounds
+
+    folder = render_backgrounds(
+        out,
+        n,
+        layout=layout,
+        size=size,
+        seed=seed,
+        appearance=look,
+        overwrite=overwrite,
+        progress=progress,
+    )
+    typer.echo(f"wrote {n} backgrounds to {folder}")
