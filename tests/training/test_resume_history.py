@@ -21,7 +21,19 @@ def _rows(run: Path) -> list[dict]:
     return [{k: v for k, v in r.items() if k != "time_s"} for r in rows]
 
 
-def test_history_of_a_resumed_epoch_is_the_uninterrupted_one(tmp_path, tiny_config):
+class _Clock:
+    """A stand-in for the trainer's ``time`` module: each reading 1 s after the last."""
+
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def monotonic(self) -> float:
+        self.t += 1.0
+        return self.t
+
+
+def test_history_of_a_resumed_epoch_is_the_uninterrupted_one(tmp_path, tiny_config, monkeypatch):
+    from satpose.training import trainer
     from satpose.training.api import train_run
 
     data = write_example_dataset(
@@ -38,10 +50,12 @@ def test_history_of_a_resumed_epoch_is_the_uninterrupted_one(tmp_path, tiny_conf
     assert state["seconds"] > 0
     state["seconds"] = 1000.0  # as if the first invocation had trained that long
     ckpt.save_state(last, state)
+    clock = _Clock()
+    monkeypatch.setattr(trainer, "time", clock)  # the resumed invocation's own seconds
     train_run(data, tmp_path / "b", cfg, progress=False)
     a, b = _rows(tmp_path / "a"), _rows(tmp_path / "b")
     assert len(a) == 1 and float(a[0]["loss"]) > 0
     assert a == b
     # time_s counts the earlier invocation's seconds too
     rows = list(csv.DictReader((tmp_path / "b" / "history.csv").open()))
-    assert 1000.0 < float(rows[-1]["time_s"]) < 1000.0 + 600.0
+    assert 1000.0 < float(rows[-1]["time_s"]) <= 1000.0 + clock.t
