@@ -1,5 +1,10 @@
-# satpose tune: the paper's search space (Sec. IV.D.7) over the quick training preset.
-# Run:  satpose tune satpose/tune/default.yaml --data DATASET --study NAME --trials 30
+# satpose tune's default: the hyperparameters the paper tunes (Sec. IV.D.7: learning rate,
+# dropout, depth of the transformer layers, here the encoder's) over the quick training
+# preset. The ranges are satpose's: the paper gives none.
+# Run:   satpose tune default --data DATASET --study NAME
+# Edit:  satpose tune default --print-config > tune.yaml; satpose tune tune.yaml ...
+# Worst case: 30 trials x 20 min = 10 h of training, plus each trial's set-up and last
+# validation (satpose tune prints it before the first trial).
 space:
   lr:       {key: optim.lr, type: float, low: 1.0e-5, high: 3.0e-3, log: true}
   dropout:  {key: model.pose.dropout, type: float, low: 0.0, high: 0.5}
@@ -13,14 +18,15 @@ objective:
   kind: train
   preset: quick
   overrides: {}          # fixed for every trial, e.g. {optim.epochs: 3}
-  minutes: 20            # wall-time cap of each trial's training
+  minutes: 20            # wall-time cap of each trial's training (or --trial-minutes)
 sampler:
-  name: gp-ucb           # gp-ucb (the paper), gp-ei, tpe, random
+  name: gp-ucb           # gp-ucb (the paper's GP + UCB), gp-ei, tpe, random
   seed: 0
+  # beta is satpose's (the paper gives none); 10 random starting trials as in its pseudocode
   options: {beta: 2.0, n_startup_trials: 10}
 study:
-  trials: 30
-  log_score: true
+  trials: 30             # satpose's default (the paper's pseudocode runs 100 iterations)
+  log_score: true        # minimise log(score): satpose's choice
   heartbeat_interval: 30
   grace_period: 120
   max_retry: 2

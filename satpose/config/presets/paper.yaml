@@ -1,6 +1,8 @@
-# GPU preset: the paper's setting. Full-resolution crops (224 px, EfficientNet-B0's
-# native input) of SPEED-sized data, the paper's 12,000 training images, mixed
-# precision. Scale the batch and learning rate together for other GPU counts.
+# GPU preset at the paper's scale: crops of 224 x 224 px, the EfficientNet input the
+# paper describes (Sec. IV.D), and up to 12,000 training images, the size of SPEED's
+# training set (Table I). The rest (batch, learning rate, schedule, epochs, mixed
+# precision, the keypoint head, the detector) is satpose's choice: the paper gives none
+# of it. Scale the batch and learning rate together for other GPU counts.
 seed: 0
 data:
   crop_scale: 1.25
@@ -20,8 +22,8 @@ model:
   pose:
     backbone: efficientnet_b0
     input_size: [224, 224]
-    # the paper's transformer, and the keypoint head on the same backbone (fused at
-    # inference; Table II prints each method's row)
+    # the paper's dual-channel transformer, and satpose's keypoint head on the same
+    # backbone (fused at inference; satpose's Table II prints a row per method)
     heads: [transformer, keypoints]
     keypoints:
       levels: [1, 2, 3, 4]
@@ -41,7 +43,7 @@ model:
     num_queries: 4
     head_hidden: 512
     head_dropout: 0.1
-  detector:
+  detector:  # no name: box_detector, the schema's default (the quick preset names edge_detector)
     backbone: tinynet_d
     input_size: [240, 384]
     channels: 64
