@@ -19,64 +19,103 @@ def _pair(text: str, sep: str, what: str, example: str) -> tuple[int, int]:
     return a, b
 
 
+# The options, one alias each (the command's signature stays readable).
+_Out = Annotated[Path, typer.Argument(help="Folder to write the dataset into.")]
+_Train = Annotated[int, typer.Option("--train", help="Training images.")]
+_Test = Annotated[
+    int,
+    typer.Option("--test", help="Test images (SPEED: test.json; SPEED+: lightbox/test.json)."),
+]
+_Val = Annotated[
+    int | None,
+    typer.Option("--val", help="SPEED+ validation images (default: train // 10, at least 1)."),
+]
+_Layout = Annotated[str, typer.Option("--layout", help="speed or speedplus.")]
+_Size = Annotated[str, typer.Option("--size", help="WIDTHxHEIGHT; intrinsics scale with it.")]
+_Seed = Annotated[int, typer.Option("--seed", help="Same seed, same bytes.")]
+_Workers = Annotated[int, typer.Option("--workers", help="Processes (0: one per CPU core).")]
+_Shard = Annotated[
+    str | None,
+    typer.Option(
+        "--shard",
+        help="K/N: render only the K-th (1-based) of N disjoint parts, e.g. "
+        "--shard $((SLURM_ARRAY_TASK_ID+1))/N; the label files appear when all parts "
+        "are done (or run --merge).",
+    ),
+]
+_Poses = Annotated[
+    Path | None,
+    typer.Option(
+        "--poses", help="A SPEED label file: render exactly its poses as the train split."
+    ),
+]
+_Appearance = Annotated[
+    str,
+    typer.Option(
+        "--appearance",
+        help="How the synthetic images look: speed (the fixed SPEED-like look), random "
+        "(Earth families, materials, light and camera drawn per image: training data), "
+        "heldout (the held-out Earth family and materials: measuring generalisation), "
+        "or a YAML file (docs/rendering.md).",
+    ),
+]
+_Backgrounds = Annotated[
+    int,
+    typer.Option(
+        "--backgrounds",
+        help="Also render N backgrounds without the spacecraft (the appearance's Earth "
+        "or stars) into OUT/backgrounds/, for background-swap augmentation.",
+    ),
+]
+_Overwrite = Annotated[
+    bool, typer.Option("--overwrite", help="Write into a non-empty folder anyway.")
+]
+_Merge = Annotated[
+    bool,
+    typer.Option("--merge", help="Only write the label files from finished shards."),
+]
+_Progress = Annotated[bool, typer.Option(help="Show a progress bar.")]
+_Crops = Annotated[
+    int,
+    typer.Option(
+        "--crops",
+        help="Render N pose-network training crops instead of a dataset: square "
+        "windows about the jittered true box of SPEED-like poses in --size images, "
+        "in shards of 1,000 (satpose train trains the pose network on the folder).",
+    ),
+]
+_CutFrom = Annotated[
+    Path | None,
+    typer.Option(
+        "--cut-from",
+        help="Cut training crops from this SPEED-layout dataset's --split images "
+        "instead (about each image's jittered true box).",
+    ),
+]
+_Split = Annotated[str, typer.Option("--split", help="With --cut-from: its split.")]
+_CropSize = Annotated[int, typer.Option("--crop-size", help="Crops: the side in pixels.")]
+
+
 def command(
-    out: Annotated[Path, typer.Argument(help="Folder to write the dataset into.")],
-    train: Annotated[int, typer.Option("--train", help="Training images.")] = 0,
-    test: Annotated[
-        int,
-        typer.Option("--test", help="Test images (SPEED: test.json; SPEED+: lightbox/test.json)."),
-    ] = 0,
-    val: Annotated[
-        int | None,
-        typer.Option("--val", help="SPEED+ validation images (default: train // 10, at least 1)."),
-    ] = None,
-    layout: Annotated[str, typer.Option("--layout", help="speed or speedplus.")] = "speed",
-    size: Annotated[
-        str, typer.Option("--size", help="WIDTHxHEIGHT; intrinsics scale with it.")
-    ] = "1920x1200",
-    seed: Annotated[int, typer.Option("--seed", help="Same seed, same bytes.")] = 0,
-    workers: Annotated[int, typer.Option("--workers", help="Processes (0: one per CPU core).")] = 1,
-    shard: Annotated[
-        str | None,
-        typer.Option(
-            "--shard",
-            help="K/N: render only the K-th (1-based) of N disjoint parts, e.g. "
-            "--shard $((SLURM_ARRAY_TASK_ID+1))/N; the label files appear when all parts "
-            "are done (or run --merge).",
-        ),
-    ] = None,
-    poses: Annotated[
-        Path | None,
-        typer.Option(
-            "--poses", help="A SPEED label file: render exactly its poses as the train split."
-        ),
-    ] = None,
-    appearance: Annotated[
-        str,
-        typer.Option(
-            "--appearance",
-            help="How the synthetic images look: speed (the fixed SPEED-like look), random "
-            "(Earth families, materials, light and camera drawn per image: training data), "
-            "heldout (the held-out Earth family and materials: measuring generalisation), "
-            "or a YAML file (docs/rendering.md).",
-        ),
-    ] = "speed",
-    backgrounds: Annotated[
-        int,
-        typer.Option(
-            "--backgrounds",
-            help="Also render N backgrounds without the spacecraft (the appearance's Earth "
-            "or stars) into OUT/backgrounds/, for background-swap augmentation.",
-        ),
-    ] = 0,
-    overwrite: Annotated[
-        bool, typer.Option("--overwrite", help="Write into a non-empty folder anyway.")
-    ] = False,
-    merge: Annotated[
-        bool,
-        typer.Option("--merge", help="Only write the label files from finished shards."),
-    ] = False,
-    progress: Annotated[bool, typer.Option(help="Show a progress bar.")] = True,
+    out: _Out,
+    train: _Train = 0,
+    test: _Test = 0,
+    val: _Val = None,
+    layout: _Layout = "speed",
+    size: _Size = "1920x1200",
+    seed: _Seed = 0,
+    workers: _Workers = 1,
+    shard: _Shard = None,
+    poses: _Poses = None,
+    appearance: _Appearance = "speed",
+    backgrounds: _Backgrounds = 0,
+    overwrite: _Overwrite = False,
+    merge: _Merge = False,
+    progress: _Progress = True,
+    crops: _Crops = 0,
+    cut_from: _CutFrom = None,
+    split: _Split = "train",
+    crop_size: _CropSize = 160,
 ) -> None:
     """Render a synthetic dataset of the Tango-like spacecraft.
 
@@ -86,9 +125,12 @@ def command(
     visibility, the appearance and the Earth's family. An interrupted run resumes
     when rerun with the same options.
     """
+    w, h = _pair(size, "x", "--size", "1920x1200")
+    if crops or cut_from is not None:
+        _crops(out, crops, cut_from, split, crop_size, (w, h), seed, appearance)
+        return
     from satpose.render import render_dataset
 
-    w, h = _pair(size, "x", "--size", "1920x1200")
     if workers < 0:
         raise SatposeError(f"--workers {workers}: must be 0 (all cores) or more")
     n_workers = workers or (os.cpu_count() or 1)
@@ -144,3 +186,39 @@ def _backgrounds(out, n, layout, size, seed, look, overwrite, progress) -> None:
         progress=progress,
     )
     typer.echo(f"wrote {n} backgrounds to {folder}")
+
+
+def _crops(
+    out: Path,
+    n: int,
+    cut_from: Path | None,
+    split: str,
+    side: int,
+    size: tuple[int, int],
+    seed: int,
+    appearance: str,
+) -> None:
+    """``--crops`` / ``--cut-from``: a crop dataset (satpose.data.crops), rendered with
+    the appearance; an interrupted run resumes (finished shards are kept)."""
+    import time
+
+    if side < 16:
+        raise SatposeError(f"--crop-size {side}: at least 16 pixels")
+    if n < 0:
+        raise SatposeError(f"--crops {n}: must be positive")
+    t0 = time.monotonic()
+
+    def shown(path: Path) -> None:
+        typer.echo(f"{path} ({time.monotonic() - t0:.0f} s)")
+
+    if cut_from is not None:
+        from satpose.data.crops import cut_shards
+
+        cut_shards(cut_from, out, seed=seed, split=split, crop=side, on_shard=shown)
+    else:
+        from satpose.render.appearance import load_appearance
+        from satpose.render.crops import render_shards
+
+        look = load_appearance(appearance)  # a bad configuration fails before rendering
+        render_shards(out, seed=seed, n=n, crop=side, size=size, appearance=look, on_shard=shown)
+    typer.echo(f"wrote {out}")

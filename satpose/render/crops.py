@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from satpose.data.crops import SHARD, write_shard
+from satpose.render.appearance import Appearance
 
 
 def render_shards(
@@ -30,18 +31,22 @@ def render_shards(
     size: tuple[int, int] = (960, 600),
     scale: float = 1.25,
     jitter: tuple[float, float] = (0.1, 0.15),
+    appearance: str | Path | Appearance = "speed",
     on_shard: Callable[[Path], None] | None = None,
 ) -> list[Path]:
-    """Render crops ``start .. start + n`` of ``seed`` (images of ``size``) into shards
-    under ``out`` (those already there are kept); returns the shards written, calling
-    ``on_shard(path)`` as each is written. Crop ``j`` is decided by
-    ``default_rng([seed, j])`` alone: pose, scene, window."""
+    """Render crops ``start .. start + n`` of ``seed`` (images of ``size``, the look of
+    ``appearance``: :mod:`satpose.render.appearance`) into shards under ``out`` (those
+    already there are kept); returns the shards written, calling ``on_shard(path)`` as
+    each is written. Crop ``j`` is decided by ``default_rng([seed, j])`` alone: pose,
+    scene, window."""
     from satpose.geometry import Camera, CropTransform, apply_crop, crop_window, project_points
+    from satpose.render.appearance import draw_scene, load_appearance
     from satpose.render.camera_effects import apply_camera_effects
     from satpose.render.renderer import Renderer
-    from satpose.render.scene import SYNTHETIC, sample_pose, sample_scene
+    from satpose.render.scene import sample_pose
     from satpose.tango import KEYPOINTS
 
+    look = load_appearance(appearance)
     w, h = size
     cam = Camera.speed().scaled(w, h)
     side = 1024  # the largest window rendered (larger ones are rendered at this side)
@@ -67,7 +72,7 @@ def render_shards(
         for j in range(m):
             rng = np.random.default_rng([seed, s0 + j])
             q, r = sample_pose(rng, cam)
-            scene = sample_scene(rng, cam, SYNTHETIC)
+            scene = draw_scene(rng, cam, look)
             uv = project_points(verts, q, r, cam)
             uv = uv[np.isfinite(uv).all(1)]
             box = np.clip([*uv.min(0), *uv.max(0)], -0.5, [w - 0.5, h - 0.5, w - 0.5, h - 0.5])
