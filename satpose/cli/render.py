@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from satpose.errors import SatposeError
+
+if TYPE_CHECKING:
+    from satpose.render.appearance import Appearance
 
 
 def _pair(text: str, sep: str, what: str, example: str) -> tuple[int, int]:
@@ -171,7 +174,16 @@ def command(
         _backgrounds(out, backgrounds, layout, (w, h), seed, look, overwrite, progress)
 
 
-def _backgrounds(out, n, layout, size, seed, look, overwrite, progress) -> None:  # noqa: ANN001
+def _backgrounds(
+    out: Path,
+    n: int,
+    layout: str,
+    size: tuple[int, int],
+    seed: int,
+    look: Appearance,
+    overwrite: bool,
+    progress: bool,
+) -> None:
     """``--backgrounds N``: the appearance's Earth and sky without the spacecraft."""
     from satpose.render.backgrounds import render_backgrounds
 
