@@ -11,8 +11,8 @@
 #
 # EXTRA is added to every `satpose train` (hardware only: device, loader workers,
 # threads); STAGES=N stops after the first N stages (e.g. STAGES=1 to check the first
-# one). Every command run is appended to $WORK/commands.txt, which `satpose ship`
-# writes into the model card.
+# one); DRY=1 prints the commands without running any. Every command run is appended
+# to $WORK/commands.txt, which `satpose ship` writes into the model card.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 work=${WORK:-work/tango-quick}
@@ -23,9 +23,12 @@ mkdir -p "$work"
 log="$work/commands.txt"
 n_stage=0
 
-run() {  # run a satpose command, and record it (without the work folder's path)
-  echo "satpose $*" | sed "s#$work/##g" >> "$log"
-  "${sp[@]}" "$@"
+dry=${DRY:-}
+run() {  # run a satpose command, and record it (quoted, without the work folder's path)
+  local line
+  line=$(printf 'satpose'; printf ' %q' "$@")
+  echo "${line//$work\//}" >> "$log"
+  if [ -n "$dry" ]; then echo "${line//$work\//}"; else "${sp[@]}" "$@"; fi
 }
 
 stage() {  # stage RUN ARGS...: a `satpose train` stage, skipped once finished
@@ -42,13 +45,13 @@ stage() {  # stage RUN ARGS...: a `satpose train` stage, skipped once finished
   fi
   # shellcheck disable=SC2086
   run train "$@" --out "$out" --no-progress $extra
-  touch "$out/.done"
+  [ -n "$dry" ] || touch "$out/.done"
 }
 
 rendered() {  # rendered DIR ARGS...: satpose render, once
   local out=$1
   shift
-  [ -f "$out/.done" ] || { run render "$out" "$@" && touch "$out/.done"; }
+  [ -f "$out/.done" ] || { run render "$out" "$@" && { [ -n "$dry" ] || touch "$out/.done"; }; }
 }
 
 : > "$log"
@@ -87,6 +90,6 @@ card=(--detector-from "$work/detector" --dest "$work/tango-quick"
   --data "satpose render (the commands)")
 run ship "$work/pose" tango-quick "${card[@]}" --commands "$log"
 run evaluate "$work/tango-quick" "$work/test" --split test --out "$work/eval" --overwrite
-"${sp[@]}" ship "$work/pose" tango-quick "${card[@]}" --commands "$log" \
+[ -n "$dry" ] || "${sp[@]}" ship "$work/pose" tango-quick "${card[@]}" --commands "$log" \
   --metrics "$work/eval/metrics.json"
 echo "the model: $work/tango-quick (copy into satpose/zoo/ to ship it); Table II: $work/eval"
