@@ -310,9 +310,9 @@ def _report(cfg: TuneConfig, write: Callable[[str], None]) -> Callable[..., None
     return callback
 
 
-def _not_reported(record: logging.LogRecord) -> bool:
-    """Whether Optuna's warning about a failed trial says more than the study's own
-    line: not for a SatposeError (one line, no traceback) nor the 'failed with value'
+def _worth_logging(record: logging.LogRecord) -> bool:
+    """Whether an Optuna record says more than the study's own line about a failed
+    trial: not for a SatposeError (one line, no traceback) nor the 'failed with value'
     echo; other exceptions keep their traceback."""
     exc = record.exc_info[1] if record.exc_info else None
     return not (isinstance(exc, SatposeError) or " failed with value " in record.getMessage())
@@ -326,11 +326,11 @@ def _optuna_quiet() -> Iterator[None]:
     before = optuna.logging.get_verbosity()
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     trial_log = logging.getLogger("optuna.study._optimize")
-    trial_log.addFilter(_not_reported)
+    trial_log.addFilter(_worth_logging)
     try:
         yield
     finally:
-        trial_log.removeFilter(_not_reported)
+        trial_log.removeFilter(_worth_logging)
         optuna.logging.set_verbosity(before)
 
 
