@@ -28,6 +28,7 @@ import re
 import shutil
 import subprocess
 import sys
+import textwrap
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -434,12 +435,12 @@ def _card_section(card_path: Path) -> list[str]:
 
 def _card_readme(card_path: Path, hint: str) -> list[str]:
     scores = scores_from_card(json.loads(card_path.read_text()))
-    return [
-        f"As recorded in tango-quick's model card, no training, evaluated on: {scores['where']}.",
-        f"This page's own run of that evaluation: not measured yet: run `{hint}`.",
-        "",
-        *shipped_table(scores),
-    ]
+    text = (
+        f"As recorded in tango-quick's model card (no training), evaluated on: "
+        f"{scores['where']}. A fresh run of that evaluation for docs/results.md: "
+        f"not measured yet: run `{hint}`."
+    )
+    return [*textwrap.wrap(text, 88, break_on_hyphens=False), "", *shipped_table(scores)]
 
 
 def _rel(p: Path) -> str:
