@@ -220,3 +220,33 @@ def test_domains_and_onnx_files_give_their_numbers(results, tmp_path):
 def test_a_readme_without_the_markers_is_refused(results):
     with pytest.raises(ValueError, match="results:shipped"):
         results.fill_readme("# no markers\n", {"shipped": ["x"]})
+
+
+def test_run_copies_a_commands_result_with_how_it_was_made(results, tmp_path):
+    work, res = tmp_path / "work", tmp_path / "res"
+    write = "import json, sys; open(sys.argv[1], 'w').write(json.dumps({'n': 3}))"
+    section = results.Section(
+        "fake",
+        "A fake section",
+        "fake.json",
+        "about",
+        lambda w: [[sys.executable, "-c", write, str(w / "out.json")]],
+        lambda w: w / "out.json",
+        lambda d: [f"n = {d['n']}"],
+    )
+    results.run_section(section, work, res)
+    got = json.loads((res / "fake.json").read_text())
+    assert got["n"] == 3 and got["_made_by"]["wall_s"] >= 0
+    assert got["_made_by"]["commands"][0].startswith("python -c ")
+    printing = results.Section(
+        "printing",
+        "A section whose command prints its result",
+        "printed.json",
+        "about",
+        lambda w: [[sys.executable, "-c", "print('speed-up ONNX Runtime vs eager: 2.50x')"]],
+        lambda w: w / "unused",
+        lambda d: [],
+        parse=results.parse_onnx,
+    )
+    results.run_section(printing, work, res)
+    assert json.loads((res / "printed.json").read_text())["speedup"] == 2.5
