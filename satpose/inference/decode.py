@@ -19,7 +19,7 @@ A network with both heads reports ``fused`` as its pose; every method's pose is 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -40,12 +40,41 @@ class KeypointSettings:
     times the transformer's range from the transformer's position: the transformer's
     position is learnt long before the keypoints are (a 15-minute run: 9 % median
     error), while PnP on half-learnt keypoints fits a few of them with positions off
-    by up to 38 times the range (median 14 on 24 images)."""
+    by up to 38 times the range (median 14 on 24 images).
+
+    A run's values are its config's (``model.pose.keypoints``, the same fields and
+    defaults: :meth:`from_config`); an export holds them in ``satpose_export.json``
+    (``pose.decoding``: :meth:`to_dict`, :meth:`from_dict`)."""
 
     min_confidence: float = 0.1
     ransac_crop_px: float = 4.0
     min_inliers: int = 6
     max_t_disagreement: float = 0.5
+
+    @classmethod
+    def from_config(cls, keypoints) -> KeypointSettings:
+        """From a :class:`~satpose.model.config.KeypointHeadConfig`."""
+        return cls(
+            float(keypoints.min_confidence),
+            float(keypoints.ransac_crop_px),
+            int(keypoints.min_inliers),
+            float(keypoints.max_t_disagreement),
+        )
+
+    def to_dict(self) -> dict[str, float | int]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    @classmethod
+    def from_dict(cls, d: Mapping | None) -> KeypointSettings:
+        """From :meth:`to_dict`'s fields; those absent (an older export): the defaults."""
+        d = d or {}
+        base = cls()
+        return cls(
+            float(d.get("min_confidence", base.min_confidence)),
+            float(d.get("ransac_crop_px", base.ransac_crop_px)),
+            int(d.get("min_inliers", base.min_inliers)),
+            float(d.get("max_t_disagreement", base.max_t_disagreement)),
+        )
 
 
 def decode_transformer(

@@ -192,6 +192,7 @@ def export_run(
             "tta_turns": settings.pose_turns,
             "retry_crop_scales": list(settings.retry_crop_scales),
             "recrop": settings.recrop,
+            "decoding": settings.keypoints.to_dict(),
         },
         "crop_scale": settings.crop_scale,
         "pose_param": POSE_PARAM,

@@ -8,7 +8,9 @@ The export folder (``satpose export RUN --onnx OUT``) holds::
     OUT/pose.onnx             crop (B, 1, H, W) in [0, 1] -> t (B, 3), q (B, 4) and/or
                               heatmaps (B, 11, h, w) (the network's heads)
     OUT/satpose_export.json   camera, input sizes, refinement passes, crop scale,
-                              pose parameterisation
+                              pose parameterisation, test-time augmentation and the
+                              decoding's thresholds (pose.decoding; absent in older
+                              exports: the defaults)
     OUT/train_histogram.json  the training images' histogram (for --hist-match), if any
 
 Two networks rather than one graph: between them the pipeline resizes, cuts the

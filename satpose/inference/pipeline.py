@@ -10,16 +10,17 @@ decoding, is numpy / OpenCV here, so both backends run exactly the same code bet
 the networks and differ only by the networks' float rounding (about 1e-6).
 
 Decoding is a separate, replaceable step (:attr:`Pipeline.decode`, by default
-:func:`satpose.inference.decode.decode_outputs`: the transformer's pose, keypoints +
-PnP, or both fused): it maps the pose network's named outputs, the crops and the
-cameras to ``q``, ``r`` and what else it reports.
+:func:`satpose.inference.decode.decode_outputs` with the settings' thresholds: the
+transformer's pose, keypoints + PnP, or both fused): it maps the pose network's
+named outputs, the crops and the cameras to ``q``, ``r`` and what else it reports.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
+from functools import partial
 
 import numpy as np
 
@@ -28,7 +29,7 @@ from satpose.errors import SatposeError
 from satpose.geometry import Camera
 from satpose.geometry.crop import CropTransform, apply_crop, crop_window, detector_input
 from satpose.geometry.projection import pose_box
-from satpose.inference.decode import decode_outputs
+from satpose.inference.decode import KeypointSettings, decode_outputs
 from satpose.inference.tta import detect_flipped, pose_rotated
 from satpose.tango import KEYPOINTS
 
@@ -44,7 +45,8 @@ class PipelineSettings:
     JSON), and the test-time augmentation (:mod:`satpose.inference.tta`): the
     detector's inputs also mirrored (``detector_flips``), the pose network's crops
     also turned by ``pose_turns`` quarter-turns (1: none); the second crops where PnP
-    failed (``retry_crop_scales``) and about each pose's own box (``recrop``), as in
+    failed (``retry_crop_scales``) and about each pose's own box (``recrop``), and the
+    decoding's thresholds (``keypoints``), as in
     :class:`~satpose.model.config.KeypointHeadConfig`."""
 
     detector_input: tuple[int, int]
@@ -57,6 +59,7 @@ class PipelineSettings:
     pose_turns: int = 1
     retry_crop_scales: tuple[float, ...] = ()
     recrop: bool = False
+    keypoints: KeypointSettings = KeypointSettings()
 
     def with_tta(self, on: bool | None) -> PipelineSettings:
         """These settings with test-time augmentation on (the detector's mirrors and
@@ -91,13 +94,14 @@ class PipelineSettings:
             int(cfg.model.pose.keypoints.tta_turns),
             tuple(float(v) for v in cfg.model.pose.keypoints.retry_crop_scales),
             bool(cfg.model.pose.keypoints.recrop),
+            KeypointSettings.from_config(cfg.model.pose.keypoints),
         )
 
     @classmethod
     def from_export(cls, d: Mapping) -> PipelineSettings:
         """From the fields of ``satpose_export.json`` (refinement and test-time
         augmentation absent in older exports: none; their detectors give no
-        confidence)."""
+        confidence; decoding thresholds absent: the defaults)."""
         return cls(
             tuple(int(v) for v in d["detector"]["input_size"]),
             tuple(int(v) for v in d["pose"]["input_size"]),
@@ -109,6 +113,7 @@ class PipelineSettings:
             int(d["pose"].get("tta_turns", 1)),
             tuple(float(v) for v in d["pose"].get("retry_crop_scales", ())),
             bool(d["pose"].get("recrop", False)),
+            KeypointSettings.from_dict(d["pose"].get("decoding")),
         )
 
 
@@ -244,7 +249,8 @@ class Pipeline:
 
     backend: Backend
     settings: PipelineSettings
-    decode: Decoder = field(default=decode_outputs)
+    #: None: :func:`~satpose.inference.decode.decode_outputs` with ``settings.keypoints``
+    decode: Decoder | None = None
 
     def infer(
         self, images: Sequence[np.ndarray], camera: Camera, *, matcher=None
@@ -303,7 +309,8 @@ class Pipeline:
         crops = [crop_window(b, s.crop_wh, scale=scale) for b in boxes]
         x = np.stack([apply_crop(im, c) for im, c in zip(fimgs, crops, strict=True)])
         outputs = pose_rotated(self.backend.pose, x[:, None].astype(np.float32), s.pose_turns)
-        return self.decode(outputs, crops, cams)
+        decode = self.decode or partial(decode_outputs, settings=s.keypoints)
+        return decode(outputs, crops, cams)
 
     def _recrop(self, fimgs, decoded: dict, cams) -> dict:
         """A second pose pass on crops about the box of each image's reported pose (the

@@ -22,7 +22,15 @@ class KeypointHeadConfig(BaseModel):
     the box, as ``data.crop_scale``) in turn, and the first PnP pose is kept. With
     ``recrop`` every image is then cropped again about the box of its pose (the
     keypoints projected under it), and the second pass's PnP pose replaces the first
-    where its reprojection error is lower (or the first pass found none)."""
+    where its reprojection error is lower (or the first pass found none).
+
+    Decoding (:class:`satpose.inference.decode.KeypointSettings`, which documents them;
+    written into an ONNX export too): PnP leaves out keypoints whose heatmap confidence
+    is below ``min_confidence``, counts as inliers those within ``ransac_crop_px`` crop
+    pixels, and needs ``min_inliers`` of them; the fused pose keeps the transformer's
+    where PnP's position lies farther than ``max_t_disagreement`` times its range from
+    the transformer's. The defaults are the values these had as code constants, so
+    that run folders written before load as they were."""
 
     model_config = ConfigDict(extra="forbid")
 
@@ -32,6 +40,10 @@ class KeypointHeadConfig(BaseModel):
     tta_turns: Literal[1, 2, 4] = 1
     retry_crop_scales: tuple[float, ...] = ()
     recrop: bool = False
+    min_confidence: float = Field(0.1, ge=0.0, le=1.0)
+    ransac_crop_px: float = Field(4.0, gt=0.0)
+    min_inliers: int = Field(6, ge=4, le=11)
+    max_t_disagreement: float = Field(0.5, gt=0.0)
 
     @model_validator(mode="after")
     def _check(self) -> KeypointHeadConfig:

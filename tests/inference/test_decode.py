@@ -89,3 +89,37 @@ def test_fused_keeps_the_transformer_where_pnp_puts_the_body_far_off() -> None:
     res = decode_outputs(_outputs(q, r, q, 1.1 * r, crop), [crop], [CAM])
     assert res["method"][0] == "fused"
     assert np.linalg.norm(res["r"][0] - 1.1 * r) < 0.01 * np.linalg.norm(r)
+
+
+def test_thresholds_are_the_configs_with_the_same_defaults() -> None:
+    """KeypointSettings from a config's keypoint head: the code defaults are the
+    config's, so run folders and the shipped model's config (which name none of them)
+    decode as before; the JSON form reads back, its absent fields as the defaults."""
+    from satpose.config import load_config
+    from satpose.inference.decode import KeypointSettings
+    from satpose.model.config import KeypointHeadConfig
+    from satpose.zoo import resolve_run
+
+    assert KeypointSettings.from_config(KeypointHeadConfig()) == KeypointSettings()
+    shipped = load_config(resolve_run("tango-quick") / "config.yaml")
+    assert KeypointSettings.from_config(shipped.model.pose.keypoints) == KeypointSettings()
+    custom = KeypointHeadConfig(min_confidence=0.3, ransac_crop_px=2.5, min_inliers=8)
+    ks = KeypointSettings.from_config(custom)
+    assert (ks.min_confidence, ks.ransac_crop_px, ks.min_inliers) == (0.3, 2.5, 8)
+    assert KeypointSettings.from_dict(ks.to_dict()) == ks
+    assert KeypointSettings.from_dict({"min_inliers": 8}) == KeypointSettings(min_inliers=8)
+    assert KeypointSettings.from_dict(None) == KeypointSettings()
+
+
+def test_non_default_thresholds_change_the_decoding() -> None:
+    from satpose.inference.decode import KeypointSettings
+
+    q, r, crop = _case(3)
+    out = _outputs(q, r, q, 1.1 * r, crop)  # PnP's position 10 % farther than the transformer's
+    assert decode_outputs(out, [crop], [CAM])["method"][0] == "fused"
+    tight = KeypointSettings(max_t_disagreement=0.05)
+    res = decode_outputs(out, [crop], [CAM], tight)
+    assert res["method"][0] == "transformer" and res["pnp_ok"][0]
+    # no keypoint confident enough: no PnP pose at all
+    res = decode_outputs(out, [crop], [CAM], KeypointSettings(min_confidence=1.0))
+    assert res["method"][0] == "transformer" and not res["pnp_ok"][0]

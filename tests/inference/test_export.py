@@ -304,3 +304,41 @@ def test_a_bad_export_folder_is_a_one_line_error(tmp_path):
     with pytest.raises(SatposeError, match="missing or bad field"):
         OB.ExportInfo.read(tmp_path)
     assert not OB.is_export(tmp_path / "nowhere")
+
+
+def test_decoding_thresholds_travel_in_the_export(tmp_path):
+    """The keypoint decoding's thresholds of the run's config (here: no keypoint is
+    confident enough for PnP) reach the PyTorch pipeline of the run and, through
+    ``satpose_export.json``, the ONNX Runtime pipeline of its export: both decode the
+    same way, and both change the same way with looser thresholds. An export without
+    them (older) decodes with the defaults."""
+    from dataclasses import replace
+
+    from satpose.inference.decode import KeypointSettings
+    from satpose.inference.export import export_run
+
+    strict = {"model.pose.keypoints.min_confidence": 1.0, "model.pose.keypoints.min_inliers": 7}
+    heads = {"model.pose.heads": ["transformer", "keypoints"], "model.pose.input_size": [64, 64]}
+    run = make_untrained_run(tmp_path / "run", **heads, **strict)
+    export_run(run, tmp_path / "onnx", exporter="torchscript", check=False)
+    meta = json.loads((tmp_path / "onnx" / OB.EXPORT_FILE).read_text())
+    want = KeypointSettings(min_confidence=1.0, min_inliers=7)
+    assert meta["pose"]["decoding"] == want.to_dict()
+    preds = [Predictor.from_run(run), Predictor.from_export(tmp_path / "onnx", threads=1)]
+    assert [p.pipeline.settings.keypoints for p in preds] == [want, want]
+    imgs = make_images(4)
+    for p in preds:
+        res = p.infer(imgs)
+        assert list(res["method"]) == ["transformer"] * 4 and not res["pnp_ok"].any()
+        np.testing.assert_array_equal(res["r"], res["poses"]["transformer"][1])
+    loose = KeypointSettings(min_confidence=0.0, ransac_crop_px=1e4, min_inliers=4)
+    loose = replace(loose, max_t_disagreement=1e9)  # every keypoint an inlier, any range
+    methods = []
+    for p in preds:
+        p.pipeline.settings = replace(p.pipeline.settings, keypoints=loose)
+        res = p.infer(imgs)
+        assert res["pnp_ok"].all()
+        methods.append(list(res["method"]))
+    assert methods[0] == methods[1] == ["fused"] * 4
+    del meta["pose"]["decoding"]  # an export written before the thresholds were in it
+    assert OB.PipelineSettings.from_export(meta).keypoints == KeypointSettings()
