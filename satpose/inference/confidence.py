@@ -1,0 +1,186 @@
+"""A confidence that predicts a wrong pose: a logistic model of "rotation error over
+10 deg" on evidence the pipeline already has, calibrated on labelled images.
+
+The evidence of one image (:func:`features`): whether the pose is the transformer's
+fallback (PnP found none), PnP's reprojection error and the keypoints' heatmap
+confidences, the detector's confidence, and how far the transformer's pose lies from
+the reported one (in attitude and in position). A wrong pose shows in them: a
+fallback, keypoints that are unsure or do not fit, a transformer that disagrees with
+PnP. :func:`fit` fits the logistic model (SciPy's L-BFGS on the penalised log-loss:
+a few dozen numbers, no library's model needed) and picks the threshold that flags as
+many wrong poses as it can while flagging at most ``max_false`` of the right ones on
+the calibration images. :class:`Calibration` is saved as ``calibration.json`` beside
+a model's weights; the pipeline then reports ``p_wrong`` and flags
+``p_wrong >= threshold`` (besides the detector's own flags).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+FILE = "calibration.json"
+#: What the calibrated probability predicts.
+TARGET_DEG = 10.0
+FEATURES = (
+    "fallback",
+    "reproj_px",
+    "kp_conf_mean",
+    "kp_conf_low",
+    "det_conf",
+    "disagree_deg",
+    "disagree_t_rel",
+)
+
+
+def _angle_deg(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
+    from satpose.metrics import rotation_error_deg
+
+    return np.asarray(rotation_error_deg(q1, q2), dtype=np.float64).reshape(len(q1))
+
+
+def features(result: Mapping) -> np.ndarray:
+    """``(N, len(FEATURES))`` evidence of each image from a pipeline result (the dict
+    of :meth:`~satpose.inference.pipeline.Pipeline.infer`); missing evidence (no
+    keypoint head, no transformer, no detector confidence) is 0."""
+    q = np.asarray(result["q"], dtype=np.float64)
+    n = len(q)
+    out = np.zeros((n, len(FEATURES)))
+    method = np.asarray(result.get("method", ["pose"] * n)).astype(str)
+    out[:, 0] = method == "transformer"
+    if "reproj_px" in result:
+        out[:, 1] = np.nan_to_num(np.asarray(result["reproj_px"], dtype=np.float64), nan=0.0)
+    if "keypoint_confidence" in result:
+        conf = np.asarray(result["keypoint_confidence"], dtype=np.float64)
+        out[:, 2] = conf.mean(1)
+        out[:, 3] = (conf < 0.1).mean(1)
+    det = result.get("det_confidence", result.get("confidence"))
+    if det is not None:
+        out[:, 4] = np.nan_to_num(np.asarray(det, dtype=np.float64), nan=0.0)
+    poses = result.get("poses", {})
+    if "transformer" in poses and np.isfinite(q).all():
+        qt, rt = (np.asarray(a, dtype=np.float64) for a in poses["transformer"])
+        r = np.asarray(result["r"], dtype=np.float64)
+        out[:, 5] = _angle_deg(qt, q)
+        out[:, 6] = np.linalg.norm(rt - r, axis=1) / np.maximum(np.linalg.norm(r, axis=1), 1e-9)
+    return np.nan_to_num(out, nan=0.0, posinf=1e3)
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """The fitted model: standardisation, weights, bias and the flag threshold, and
+    what they measured on the calibration images (``tpr``: wrong poses flagged,
+    ``fpr``: right ones flagged)."""
+
+    mean: tuple[float, ...]
+    std: tuple[float, ...]
+    weights: tuple[float, ...]
+    bias: float
+    threshold: float
+    tpr: float
+    fpr: float
+    n: int
+    n_wrong: int
+    target_deg: float = TARGET_DEG
+    features: tuple[str, ...] = FEATURES
+
+    def p_wrong(self, x: np.ndarray) -> np.ndarray:
+        """The probability that each pose is more than ``target_deg`` off."""
+        z = (np.asarray(x, dtype=np.float64) - np.array(self.mean)) / np.array(self.std)
+        return 1.0 / (1.0 + np.exp(-(z @ np.array(self.weights) + self.bias)))
+
+    def flags(self, x: np.ndarray) -> np.ndarray:
+        return self.p_wrong(x) >= self.threshold
+
+    def save(self, folder: Path) -> Path:
+        from satpose.fileio import atomic_write_text
+
+        path = Path(folder) / FILE
+        atomic_write_text(path, json.dumps(asdict(self), indent=2) + "\n")
+        return path
+
+    @classmethod
+    def load(cls, folder: Path) -> Calibration | None:
+        """A folder's ``calibration.json``, None without one (SatposeError when it is
+        not one)."""
+        from satpose.errors import SatposeError
+        from satpose.fileio import read_json
+
+        path = Path(folder) / FILE
+        if not path.is_file():
+            return None
+        d = read_json(path)
+        try:
+            d = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+            cal = cls(**d)
+        except TypeError as e:
+            raise SatposeError(f"{path}: not a calibration ({e})") from None
+        if cal.features != FEATURES:
+            raise SatposeError(f"{path}: calibrated on other evidence ({', '.join(cal.features)})")
+        return cal
+
+
+def _logistic(z: np.ndarray, y: np.ndarray, l2: float) -> tuple[np.ndarray, float]:
+    """Weights and bias minimising the mean log-loss plus ``l2`` times the squared
+    weights, by L-BFGS."""
+    from scipy.optimize import minimize
+
+    def loss(w: np.ndarray) -> tuple[float, np.ndarray]:
+        s = z @ w[:-1] + w[-1]
+        p = 1.0 / (1.0 + np.exp(-s))
+        # log(1 + e^s) - y s, computed stably
+        value = np.mean(np.logaddexp(0.0, s) - y * s) + l2 * np.sum(w[:-1] ** 2)
+        g = p - y
+        grad = np.r_[z.T @ g / len(y) + 2 * l2 * w[:-1], g.mean()]
+        return float(value), grad
+
+    res = minimize(loss, np.zeros(z.shape[1] + 1), jac=True, method="L-BFGS-B")
+    return res.x[:-1], float(res.x[-1])
+
+
+def fit(
+    x: np.ndarray, e_rot_deg: np.ndarray, *, max_false: float = 0.05, l2: float = 1e-3
+) -> Calibration:
+    """Fit :class:`Calibration` on the evidence ``x (N, F)`` of labelled images and
+    their rotation errors; the threshold is the lowest that flags at most
+    ``max_false`` of the poses within ``TARGET_DEG`` (ValueError without both kinds)."""
+    x = np.asarray(x, dtype=np.float64)
+    y = (np.asarray(e_rot_deg, dtype=np.float64) > TARGET_DEG).astype(np.float64)
+    if y.sum() == 0 or y.sum() == len(y):
+        raise ValueError("calibration needs both right and wrong poses among its images")
+    mean, std = x.mean(0), x.std(0)
+    std = np.where(std > 1e-12, std, 1.0)
+    w, b = _logistic((x - mean) / std, y, l2)
+    cal = Calibration(tuple(mean), tuple(std), tuple(w), b, 1.0, 0.0, 0.0, len(y), int(y.sum()))
+    p = cal.p_wrong(x)
+    right = np.sort(p[y == 0])
+    k = int(np.floor(max_false * len(right)))  # at most k right poses at or above it
+    threshold = float(np.nextafter(right[-k - 1], np.inf)) if k < len(right) else 0.0
+    flagged = p >= threshold
+    tpr, fpr = float(flagged[y == 1].mean()), float(flagged[y == 0].mean())
+    return Calibration(
+        tuple(mean), tuple(std), tuple(w), b, threshold, tpr, fpr, len(y), int(y.sum())
+    )
+
+
+def reliability(p: np.ndarray, wrong: np.ndarray, bins: int = 10) -> dict[str, list]:
+    """The calibration curve: per bin of predicted probability, its mean prediction,
+    the share of wrong poses in it, and its count (empty bins left out)."""
+    p, wrong = np.asarray(p, dtype=np.float64), np.asarray(wrong, dtype=bool)
+    edges = np.linspace(0.0, 1.0, bins + 1)
+    idx = np.clip(np.digitize(p, edges[1:-1]), 0, bins - 1)
+    out: dict[str, list] = {"predicted": [], "observed": [], "count": []}
+    for b in range(bins):
+        m = idx == b
+        if m.any():
+            out["predicted"].append(float(p[m].mean()))
+            out["observed"].append(float(wrong[m].mean()))
+            out["count"].append(int(m.sum()))
+    return out
+
+
+__all__ = ["FEATURES", "FILE", "TARGET_DEG", "Calibration", "features", "fit", "reliability"]
