@@ -42,7 +42,9 @@ def _register() -> None:
     app.command("train")(train.command)
     app.command("evaluate")(evaluate.command)
     app.command("predict")(predict.command)
-    from satpose.cli import demo, export, report
+    from satpose.cli import calibrate, demo, export, report
+
+    app.command("calibrate")(calibrate.command)
 
     app.command("report")(report.command)
     app.command("export")(export.command)

@@ -116,8 +116,23 @@ def evaluate_labels(
     summary["pose_box"] = pose_box_summary(cat["box_pose"], cat["box"], cat["gt"])
     summary["mean_ms_per_image"] = float(np.mean(cat["det_ms"] + cat["pose_ms"]))
     summary["n_flagged"] = int(cat["flagged"].sum())
+    summary["flags"] = flag_summary(cat["flagged"], np.array([r["e_rot_deg"] for r in rows]))
     summary |= group_summaries(rows, labels, cat["gt"], cat["width"])
     return summary, rows
+
+
+def flag_summary(flagged: np.ndarray, e_rot_deg: np.ndarray, target_deg: float = 10.0) -> dict:
+    """What ``flagged`` caught: of the images whose rotation error is over
+    ``target_deg`` (wrong poses) the share flagged, and of the others the share flagged
+    (None where there are none)."""
+    flagged = np.asarray(flagged, dtype=bool)
+    wrong = np.nan_to_num(np.asarray(e_rot_deg, dtype=np.float64), nan=180.0) > target_deg
+    return {
+        "target_deg": target_deg,
+        "n_wrong": int(wrong.sum()),
+        "flagged_wrong": float(flagged[wrong].mean()) if wrong.any() else None,
+        "flagged_right": float(flagged[~wrong].mean()) if (~wrong).any() else None,
+    }
 
 
 def pose_box_summary(box_pose: np.ndarray, box: np.ndarray, box_gt: np.ndarray) -> dict | None:

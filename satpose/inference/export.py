@@ -160,11 +160,12 @@ def export_run(
     files = [out / "detector.onnx", out / "pose.onnx"]
     _export_one(det, torch.rand(2, 1, *det_size), files[0], ["box"], opset, exporter)
     _export_one(pose_t, torch.rand(2, 1, *pose_size), files[1], names, opset, exporter)
+    for extra in (run / "train_histogram.json", run / "calibration.json"):
+        if extra.is_file():  # copied whole, then renamed
+            shutil.copyfile(extra, out / f".{extra.name}.tmp")
+            os.replace(out / f".{extra.name}.tmp", out / extra.name)
+            files.append(out / extra.name)
     hist = run / "train_histogram.json"
-    if hist.is_file():
-        shutil.copyfile(hist, out / ".train_histogram.json.tmp")
-        os.replace(out / ".train_histogram.json.tmp", out / hist.name)
-        files.append(out / hist.name)
     meta = {
         "format": EXPORT_FORMAT,
         "version": EXPORT_VERSION,

@@ -126,12 +126,15 @@ def load_pipeline(
     hist_match: bool = False,
     threads: int | None = None,
     tta: bool | None = None,
+    calibrated: bool = True,
 ) -> LoadedModel:
     """Resolve ``model`` once and load it: a run folder or shipped model on PyTorch
     (on ``device``), an export folder on ONNX Runtime (``threads`` intra-op threads; no
     torch import). ``hist_match`` loads the training histogram's matcher (first, so
     that a missing one fails before the networks load); ``tta`` turns test-time
-    augmentation on or off (None: as the model's settings say)."""
+    augmentation on or off (None: as the model's settings say); ``calibrated``: the
+    model folder's ``calibration.json``, where it has one, sets ``confidence`` and
+    ``flagged`` (:mod:`satpose.inference.confidence`)."""
     source = resolve_model(model)
     matcher = histogram_matcher(source) if hist_match else None
     if source.kind == "export":
@@ -144,5 +147,8 @@ def load_pipeline(
 
         pipe, cfg, camera = run_pipeline(source.folder, device)
         loaded = LoadedModel(source, pipe, camera, matcher, cfg)
-    loaded.pipeline = replace(pipe, settings=pipe.settings.with_tta(tta))
+    from satpose.inference.confidence import Calibration
+
+    calibration = Calibration.load(source.folder) if calibrated else None
+    loaded.pipeline = replace(pipe, settings=pipe.settings.with_tta(tta), calibration=calibration)
     return loaded

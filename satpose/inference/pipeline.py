@@ -21,6 +21,7 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from functools import partial
+from typing import Any
 
 import numpy as np
 
@@ -251,6 +252,9 @@ class Pipeline:
     settings: PipelineSettings
     #: None: :func:`~satpose.inference.decode.decode_outputs` with ``settings.keypoints``
     decode: Decoder | None = None
+    #: a fitted :class:`~satpose.inference.confidence.Calibration` (``calibration.json``
+    #: beside the weights), or None: then ``confidence`` is the detector's
+    calibration: Any = None
 
     def infer(
         self, images: Sequence[np.ndarray], camera: Camera, *, matcher=None
@@ -292,16 +296,31 @@ class Pipeline:
         if s.recrop and "reproj_px" in decoded:
             decoded = self._recrop(fimgs, decoded, cams)
         t2 = time.perf_counter()
-        return {
+        out = {
             **decoded,
             "box": boxes,
             "box_coarse": det.coarse,
             "box_pose": _pnp_boxes(decoded, cams),
             "confidence": det.confidence,
+            "det_confidence": det.confidence,
             "flagged": det.flagged,
             "det_ms": np.full(n, 1e3 * (t1 - t0) / n),
             "pose_ms": np.full(n, 1e3 * (t2 - t1) / n),
         }
+        return self._calibrated(out)
+
+    def _calibrated(self, out: dict) -> dict:
+        """With a calibration: ``p_wrong`` (the probability that the pose is more than
+        the calibration's angle off), ``confidence`` = 1 - ``p_wrong``, and ``flagged``
+        also where ``p_wrong`` reaches the calibration's threshold."""
+        cal = self.calibration
+        if cal is None:
+            return out
+        from satpose.inference.confidence import features
+
+        p = cal.p_wrong(features(out))
+        flagged = out["flagged"] | (p >= cal.threshold)
+        return out | {"p_wrong": p, "confidence": 1.0 - p, "flagged": flagged}
 
     def _pose(self, fimgs, boxes: np.ndarray, cams, scale: float) -> dict:
         """The decoded pose network outputs on crops ``scale`` times the boxes."""

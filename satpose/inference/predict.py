@@ -45,9 +45,12 @@ __all__ = [
 class Prediction:
     """One image's result: attitude ``q`` (q_vbs2tango, scalar first), position ``r``
     (metres, camera frame), the detector's box (full-image pixels) and timings (ms);
-    the detector's ``confidence`` (NaN when it gives none) and ``flagged``: no
-    spacecraft found or an unreadable detector output, so box and pose are not to be
-    trusted (:class:`satpose.inference.pipeline.Detections`)."""
+    ``confidence`` and ``flagged``: for a model with a ``calibration.json``
+    (:mod:`satpose.inference.confidence`) the confidence is 1 minus the calibrated
+    probability that the attitude is more than 10 deg off, and ``flagged`` marks the
+    poses likely that wrong; without one the confidence is the detector's (NaN when it
+    gives none); either way ``flagged`` also marks no spacecraft found or an unreadable
+    detector output (:class:`satpose.inference.pipeline.Detections`)."""
 
     q: np.ndarray
     r: np.ndarray

@@ -101,3 +101,85 @@ def test_reliability_bins_by_hand():
     assert r["count"] == [2, 1, 2]
     np.testing.assert_allclose(r["predicted"], [0.05, 0.5, 0.925])
     np.testing.assert_allclose(r["observed"], [0.5, 0.0, 1.0])
+
+
+def _calibration(threshold: float = 0.5) -> cf.Calibration:
+    # p_wrong rises with "fallback": a fallback is flagged, a PnP pose is not
+    w = (4.0, 0, 0, 0, 0, 0, 0)
+    return cf.Calibration((0.0,) * 7, (1.0,) * 7, w, -2.0, threshold, 0, 0, 1, 0)
+
+
+def test_the_pipeline_applies_a_calibration_to_confidence_and_flags():
+    from satpose.inference.pipeline import Pipeline
+
+    out = {
+        "q": np.array([[1.0, 0, 0, 0]] * 3),
+        "r": np.array([[0, 0, 10.0]] * 3),
+        "method": np.array(["fused", "transformer", "fused"], dtype=object),
+        "confidence": np.array([0.9, 0.9, 0.01]),
+        "flagged": np.array([False, False, True]),  # the detector's own flag stays
+    }
+    plain = Pipeline(backend=None, settings=None)._calibrated(dict(out))
+    assert "p_wrong" not in plain and (plain["confidence"] == out["confidence"]).all()
+    res = Pipeline(backend=None, settings=None, calibration=_calibration())._calibrated(dict(out))
+    p = 1 / (1 + np.exp(-np.array([-2.0, 2.0, -2.0])))
+    np.testing.assert_allclose(res["p_wrong"], p)
+    np.testing.assert_allclose(res["confidence"], 1 - p)
+    assert res["flagged"].tolist() == [False, True, True]
+
+
+def test_calibrate_fits_on_labelled_images_and_writes_the_file(
+    speed_dataset, tmp_path, monkeypatch
+):
+    from types import SimpleNamespace
+
+    from satpose.data.layout import Dataset
+    from satpose.evaluation import calibrate as cal_mod
+    from satpose.geometry.quaternion import multiply
+
+    labels = {lb.filename: lb for lb in Dataset.open(speed_dataset).split("test").labels}
+    order = iter(labels.values())
+
+    class Scripted:  # every third pose a half-turn off, and a fallback
+        calls = 0
+
+        def infer(self, images, camera):
+            n = len(images)
+            lbs = [next(order) for _ in range(n)]
+            q = np.stack([lb.q for lb in lbs])
+            wrong = (np.arange(n) + Scripted.calls) % 3 == 0
+            Scripted.calls += n
+            q[wrong] = multiply(q[wrong], np.array([0.0, 0, 0, 1]))
+            method = np.where(wrong, "transformer", "fused").astype(object)
+            return {"q": q, "r": np.stack([lb.r for lb in lbs]), "method": method}
+
+    source = SimpleNamespace(kind="run", folder=tmp_path, name="run")
+    loaded = SimpleNamespace(pipeline=Scripted(), source=source)
+    monkeypatch.setattr("satpose.inference.load.load_pipeline", lambda *a, **k: loaded)
+    res = cal_mod.calibrate("run", [speed_dataset], split="test", progress=False)
+    assert res.path == tmp_path / cf.FILE and res.path.is_file()
+    assert res.calibration.n == len(labels) and res.calibration.n_wrong == (len(labels) + 2) // 3
+    assert res.calibration.tpr == 1.0 and res.calibration.fpr == 0.0
+    assert cf.Calibration.load(tmp_path) == res.calibration
+
+
+def test_a_run_s_calibration_travels_to_evaluate_and_the_export(tiny_run, tmp_path):
+    import shutil
+
+    pytest.importorskip("onnxruntime")
+    from satpose.evaluation.evaluate import evaluate_run
+    from satpose.inference.export import export_run
+    from satpose.inference.load import load_pipeline
+
+    data, run = tiny_run
+    mine = tmp_path / "run"
+    shutil.copytree(run, mine, ignore=shutil.ignore_patterns("eval", "report"))
+    _calibration(threshold=0.0).save(mine)  # flags every pose
+    assert load_pipeline(mine).pipeline.calibration == _calibration(threshold=0.0)
+    assert load_pipeline(mine, calibrated=False).pipeline.calibration is None
+    res = evaluate_run(mine, data, out=tmp_path / "ev", progress=False)
+    m = res.summary
+    assert m["n_flagged"] == m["n"] and m["flags"]["flagged_right"] in (None, 1.0)
+    export_run(mine, tmp_path / "onnx")
+    assert (tmp_path / "onnx" / cf.FILE).is_file()
+    assert load_pipeline(tmp_path / "onnx").pipeline.calibration == _calibration(threshold=0.0)
