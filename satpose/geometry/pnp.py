@@ -35,13 +35,15 @@ MIN_POINTS = 4
 RANSAC_SOLVERS = ("SQPNP", "AP3P")
 REFIT_FRACTION = 0.5
 #: The thresholds (times ``ransac_px``) to whose inlier fixed points a start pose is
-#: refined in turn, loose to tight (:func:`_polish`). On 2,000 synthetic hard cases
-#: (noise 0.3-0.6 of the threshold, one to three outliers at 1-4 times it), solved
-#: again with the keypoints moved by 1e-6 px, the pose changed by more than 1e-4 in
-#: 21 with one refit on RANSAC's inliers (the former solver), in 14 with the fixed
-#: points at 1 and 0.5 alone, and in none with 2 first, at the same accuracy (median
-#: rotation error 0.64 against 0.73 deg on 3,000 cases with keypoints near the
-#: thresholds) and about the same time (2 ms a call).
+#: refined in turn, loose to tight (:func:`_polish`). Solved again with the keypoints
+#: moved by 1e-6 px, the pose changed by more than 1e-4 on 12 of 847 keypoint sets of
+#: the shipped model (400 rendered images, both crops of each; 7 of 634 on 300 other
+#: images) with one refit on RANSAC's inliers (the former solver), on 10 (5) with the
+#: fixed points at 1 and 0.5 alone, and on 1 (2) with these; on 2,000 synthetic hard
+#: cases (noise 0.3-0.6 of the threshold, one to three outliers at 1-4 times it) on
+#: 21, 14 and none. The median rotation error of the two sets went from 1.66 and
+#: 1.54 deg to 1.71 and 1.57 deg, the mean from 5.2 and 5.5 deg to 4.9 and 5.2 deg,
+#: at the former solver's time per call.
 POLISH_FRACTIONS = (2.0, 1.0, REFIT_FRACTION)
 #: Refits per threshold before :func:`_fit_inliers` gives up on a fixed point (two or
 #: three are the rule).
