@@ -136,14 +136,15 @@ def _as_failed(q: np.ndarray, r: np.ndarray, q_gt: np.ndarray) -> tuple[np.ndarr
 
 def evaluate_crops(net, crops: CropSet, cfg: TrainConfig) -> tuple[dict[str, Any], list[dict]]:
     """Score the pose network on validation crops, decoded as the pipeline decodes
-    (:func:`~satpose.inference.decode.decode_outputs`, no test-time aids):
+    (:func:`~satpose.inference.decode.decode_outputs` with the config's thresholds,
+    no test-time aids):
     ``(summary, rows)`` as :func:`satpose.metrics.summarize` and
     :func:`~satpose.metrics.per_image_table` give them (no boxes), a crop without a
     pose counted as 180 deg and 100 %; the summary also holds ``methods`` (each
     method alone, the same rule), ``kp_median_px`` (the keypoints' median error in
     crop pixels, over those inside the crop) and ``pnp_share`` (crops with a PnP
     pose)."""
-    from satpose.inference.decode import decode_outputs
+    from satpose.inference.decode import KeypointSettings, decode_outputs
     from satpose.metrics import per_image_table, summarize
 
     mode = net.training
@@ -154,7 +155,8 @@ def evaluate_crops(net, crops: CropSet, cfg: TrainConfig) -> tuple[dict[str, Any
         net.train(mode)
     s, cam = crops.size, crop_camera(crops)
     windows = [CropTransform(*c, s, s) for c in crops.crop]
-    dec = decode_outputs(out, windows, [cam] * len(windows))
+    settings = KeypointSettings.from_config(cfg.model.pose.keypoints)
+    dec = decode_outputs(out, windows, [cam] * len(windows), settings)
     names = [str(i) for i in range(len(crops))]
 
     def table(q, r):
