@@ -37,6 +37,7 @@ def _evidence(loaded, data: Path, split: str | None, batch_size: int, progress: 
     from satpose.data.layout import Dataset
     from satpose.evaluation.evaluate import choose_split
     from satpose.inference.confidence import features
+    from satpose.inference.pipeline import camera_for
     from satpose.metrics import rotation_error_deg
 
     ds = Dataset.open(data)
@@ -49,8 +50,10 @@ def _evidence(loaded, data: Path, split: str | None, batch_size: int, progress: 
         range(0, len(labels), batch_size), desc=f"calibrate {data.name}", disable=not progress
     ):
         chunk = labels[s : s + batch_size]
-        res = loaded.pipeline.infer([read_gray(sp.image_path(lb)) for lb in chunk], ds.camera)
-        xs.append(features(res))
+        imgs = [read_gray(sp.image_path(lb)) for lb in chunk]
+        res = loaded.pipeline.infer(imgs, ds.camera)
+        cams = [camera_for(ds.camera, im.shape[1], im.shape[0]) for im in imgs]
+        xs.append(features(res, cams))
         q_gt = np.stack([lb.q for lb in chunk])
         errs.append(np.nan_to_num(np.asarray(rotation_error_deg(res["q"], q_gt)), nan=180.0))
     return np.concatenate(xs), np.concatenate(errs)

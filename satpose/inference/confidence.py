@@ -3,8 +3,10 @@
 
 The evidence of one image (:func:`features`): whether the pose is the transformer's
 fallback (PnP found none), PnP's reprojection error and the keypoints' heatmap
-confidences, the detector's confidence, and how far the transformer's pose lies from
-the reported one (in attitude and in position). A wrong pose shows in them: a
+confidences, the detector's confidence, how far the transformer's pose lies from the
+reported one (in attitude and in position), how well the reported pose explains the
+keypoints, and how much better than the same pose turned half about the body's z
+axis (the Tango body's near symmetry, behind most flips). A wrong pose shows in them: a
 fallback, keypoints that are unsure or do not fit, a transformer that disagrees with
 PnP. :func:`fit` fits the logistic model (SciPy's L-BFGS on the penalised log-loss:
 a few dozen numbers, no library's model needed) and picks the threshold that flags as
@@ -34,7 +36,13 @@ FEATURES = (
     "det_conf",
     "disagree_deg",
     "disagree_t_rel",
+    "fit_px",
+    "flip_ratio",
 )
+#: The half-turn about the body's z axis, under which the Tango body is nearly the
+#: same (scalar first), and the body point it turns about (the body's middle).
+HALF_TURN_Z = np.array([0.0, 0.0, 0.0, 1.0])
+TURN_CENTRE = np.array([0.0, 0.02, 0.16])
 
 
 def _angle_deg(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
@@ -43,10 +51,42 @@ def _angle_deg(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
     return np.asarray(rotation_error_deg(q1, q2), dtype=np.float64).reshape(len(q1))
 
 
-def features(result: Mapping) -> np.ndarray:
+def _fit_px(uv: np.ndarray, conf: np.ndarray, q: np.ndarray, r: np.ndarray, camera) -> float:
+    """RMS distance (px) of the confident keypoints (0.1 or more) from the body's
+    keypoints projected under ``(q, r)`` (NaN with none, or behind the camera)."""
+    from satpose.geometry import project_points
+    from satpose.tango import KEYPOINTS
+
+    use = conf >= 0.1
+    if not use.any() or not (np.isfinite(q).all() and np.isfinite(r).all()):
+        return float("nan")
+    d = np.linalg.norm(project_points(KEYPOINTS, q, r, camera)[use] - uv[use], axis=1)
+    return float(np.sqrt(np.mean(d**2)))
+
+
+def _pose_fit(result: Mapping, cameras) -> np.ndarray:
+    """``(N, 2)``: how well the reported pose explains the keypoints (RMS px), and
+    that over the same for the pose turned half about the body's z axis (near 1: the
+    keypoints cannot tell the two apart, the attitude may be flipped)."""
+    from satpose.geometry import matrix_from_quat
+    from satpose.geometry.quaternion import multiply
+
+    out = np.zeros((len(result["q"]), 2))
+    uv, conf = result["keypoints"], result["keypoint_confidence"]
+    for i, cam in enumerate(cameras):
+        q, r = np.asarray(result["q"][i]), np.asarray(result["r"][i])
+        qf = multiply(q, HALF_TURN_Z)
+        rf = r + (matrix_from_quat(q) - matrix_from_quat(qf)) @ TURN_CENTRE
+        e, ef = _fit_px(uv[i], conf[i], q, r, cam), _fit_px(uv[i], conf[i], qf, rf, cam)
+        out[i] = [e, e / max(ef, 1e-6)]
+    return out
+
+
+def features(result: Mapping, cameras=None) -> np.ndarray:
     """``(N, len(FEATURES))`` evidence of each image from a pipeline result (the dict
-    of :meth:`~satpose.inference.pipeline.Pipeline.infer`); missing evidence (no
-    keypoint head, no transformer, no detector confidence) is 0."""
+    of :meth:`~satpose.inference.pipeline.Pipeline.infer`) and its cameras (one per
+    image, for the keypoints' fit); missing evidence (no keypoint head, no transformer,
+    no detector confidence, no cameras) is 0."""
     q = np.asarray(result["q"], dtype=np.float64)
     n = len(q)
     out = np.zeros((n, len(FEATURES)))
@@ -67,6 +107,9 @@ def features(result: Mapping) -> np.ndarray:
         r = np.asarray(result["r"], dtype=np.float64)
         out[:, 5] = _angle_deg(qt, q)
         out[:, 6] = np.linalg.norm(rt - r, axis=1) / np.maximum(np.linalg.norm(r, axis=1), 1e-9)
+    if cameras is not None and "keypoints" in result:
+        out[:, 7:9] = _pose_fit(result, cameras)
+        out[:, 7] = np.minimum(np.nan_to_num(out[:, 7], nan=1e3), 1e3)  # no fit: worst
     return np.nan_to_num(out, nan=0.0, posinf=1e3)
 
 

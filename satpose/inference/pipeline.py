@@ -307,9 +307,9 @@ class Pipeline:
             "det_ms": np.full(n, 1e3 * (t1 - t0) / n),
             "pose_ms": np.full(n, 1e3 * (t2 - t1) / n),
         }
-        return self._calibrated(out)
+        return self._calibrated(out, cams)
 
-    def _calibrated(self, out: dict) -> dict:
+    def _calibrated(self, out: dict, cams=None) -> dict:
         """With a calibration: ``p_wrong`` (the probability that the pose is more than
         the calibration's angle off), ``confidence`` = 1 - ``p_wrong``, and ``flagged``
         also where ``p_wrong`` reaches the calibration's threshold."""
@@ -318,7 +318,7 @@ class Pipeline:
             return out
         from satpose.inference.confidence import features
 
-        p = cal.p_wrong(features(out))
+        p = cal.p_wrong(features(out, cams))
         flagged = out["flagged"] | (p >= cal.threshold)
         return out | {"p_wrong": p, "confidence": 1.0 - p, "flagged": flagged}
 

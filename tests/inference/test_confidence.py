@@ -36,9 +36,36 @@ def test_features_by_hand():
     np.testing.assert_allclose(x[:, 6], [0.2, 0.0])
 
 
+def test_the_fit_of_the_keypoints_tells_a_pose_from_its_half_turn():
+    from satpose.geometry import Camera, matrix_from_quat, project_points
+    from satpose.geometry.quaternion import multiply
+    from satpose.tango import KEYPOINTS
+
+    cam = Camera.speed().scaled(960, 600)
+    q = np.array([0.9, 0.1, -0.3, 0.2])
+    q /= np.linalg.norm(q)
+    r = np.array([0.3, -0.2, 8.0])
+    qf = multiply(q, cf.HALF_TURN_Z)
+    rf = r + (matrix_from_quat(q) - matrix_from_quat(qf)) @ cf.TURN_CENTRE
+    conf = np.full((1, 11), 0.9)
+    true_uv = project_points(KEYPOINTS, q, r, cam)[None]
+    res = {"q": q[None], "r": r[None], "keypoints": true_uv, "keypoint_confidence": conf}
+    x = cf.features(res, [cam])
+    assert x[0, 7] == pytest.approx(0.0, abs=1e-9) and x[0, 8] == pytest.approx(0.0, abs=1e-9)
+    # the keypoints of the half-turned pose: the reported one fits them worse than its turn
+    flipped = {**res, "keypoints": project_points(KEYPOINTS, qf, rf, cam)[None]}
+    x = cf.features(flipped, [cam])
+    assert x[0, 7] > 5.0 and x[0, 8] > 100.0
+    # no confident keypoint: no fit at all, the worst
+    x = cf.features({**res, "keypoint_confidence": np.zeros((1, 11))}, [cam])
+    assert x[0, 7] == 1e3
+    assert (cf.features(res)[:, 7:] == 0).all()  # without cameras: no such evidence
+
+
 def test_p_wrong_is_the_logistic_of_the_standardised_evidence():
-    cal = cf.Calibration((1.0,) * 7, (2.0,) * 7, (0.5, 0, 0, 0, 0, 0, -1.0), 0.25, 0.5, 0, 0, 1, 0)
-    x = np.array([[3.0, 0, 0, 0, 0, 0, 5.0]])
+    w = (0.5, 0, 0, 0, 0, 0, -1.0, 0, 0)
+    cal = cf.Calibration((1.0,) * 9, (2.0,) * 9, w, 0.25, 0.5, 0, 0, 1, 0)
+    x = np.array([[3.0, 0, 0, 0, 0, 0, 5.0, 1.0, 1.0]])
     z = 0.5 * (3 - 1) / 2 - 1.0 * (5 - 1) / 2 + 0.25
     assert cal.p_wrong(x)[0] == pytest.approx(1 / (1 + math.exp(-z)))
     assert not cal.flags(x)[0]
@@ -105,8 +132,8 @@ def test_reliability_bins_by_hand():
 
 def _calibration(threshold: float = 0.5) -> cf.Calibration:
     # p_wrong rises with "fallback": a fallback is flagged, a PnP pose is not
-    w = (4.0, 0, 0, 0, 0, 0, 0)
-    return cf.Calibration((0.0,) * 7, (1.0,) * 7, w, -2.0, threshold, 0, 0, 1, 0)
+    w = (4.0, 0, 0, 0, 0, 0, 0, 0, 0)
+    return cf.Calibration((0.0,) * 9, (1.0,) * 9, w, -2.0, threshold, 0, 0, 1, 0)
 
 
 def test_the_pipeline_applies_a_calibration_to_confidence_and_flags():
