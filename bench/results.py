@@ -293,7 +293,7 @@ def _demo_body(m: dict) -> list[str]:
 
 
 def _domains_commands(work: Path) -> list[list[str]]:
-    args = ["--model", "tango-quick", "--n", 200, "--work", work / "domains"]
+    args = ["--model", "tango-quick", "--n", 100, "--work", work / "domains"]
     return [_bench("bench_domains.py", *args)]
 
 

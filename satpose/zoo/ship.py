@@ -24,7 +24,13 @@ from satpose.errors import SatposeError
 from satpose.fileio import atomic_write_text, read_json, read_text
 from satpose.zoo import CARD
 
-FILES = ("config.yaml", "detector.safetensors", "pose.safetensors", "train_histogram.json")
+FILES = (
+    "config.yaml",
+    "detector.safetensors",
+    "pose.safetensors",
+    "train_histogram.json",
+    "calibration.json",
+)
 
 
 def metric_lines(metrics: dict) -> dict[str, str]:
@@ -34,7 +40,12 @@ def metric_lines(metrics: dict) -> dict[str, str]:
     t2 = metrics.get("table2", {})
     out["IoU mean / median"] = f"{t2.get('mean_iou')} / {t2.get('median_iou')}"
     for name, s in (metrics.get("methods") or {"reported": metrics}).items():
-        out[f"{name}: median rotation error (deg)"] = str(s["table2"].get("median_rot_deg"))
+        t = s["table2"]
+        out[f"{name}: median rotation error (deg)"] = str(t.get("median_rot_deg"))
+        out[f"{name}: mean rotation error (deg)"] = str(t.get("mean_rot_deg"))
+        out[f"{name}: mean / median translation error (m)"] = (
+            f"{t.get('mean_t_m')} / {t.get('median_t_m')}"
+        )
         out[f"{name}: median relative translation error"] = str(s.get("median_t_rel"))
         out[f"{name}: share of rotation errors over 90 deg"] = str(s.get("share_rot_over_90"))
         if "n_found" in s:  # keypoints + PnP: its numbers are over these images
