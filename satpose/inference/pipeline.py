@@ -132,11 +132,25 @@ def camera_for(camera: Camera, width: int, height: int) -> Camera:
     return camera if camera.size == (width, height) else camera.scaled(width, height)
 
 
+#: Windows are placed from boxes snapped to this grid (pixels): the two backends' boxes
+#: differ by float rounding (1e-6 px in, up to 1e-3 px after a pass), and a window
+#: moved by that resamples every pixel a little, which the next network amplifies
+#: (boxes 5e-2 px apart after the refinement pass, poses up to 3 deg apart where the
+#: transformer's is reported, on 100 test images). Snapped, both backends almost always
+#: cut the same window; a quarter pixel is far below the windows' training jitter.
+WINDOW_GRID_PX = 0.25
+
+
+def snapped(box: np.ndarray) -> np.ndarray:
+    """``box`` rounded to :data:`WINDOW_GRID_PX` (NaN stays NaN)."""
+    return np.round(np.asarray(box, dtype=np.float64) / WINDOW_GRID_PX) * WINDOW_GRID_PX
+
+
 def refine_window(box: np.ndarray, det_wh: tuple[int, int], scale: float) -> CropTransform:
     """The full-resolution window of a refinement pass: centred on ``box`` (full-image
-    pixels), ``scale`` times its larger side, with the detector input's aspect
-    ``det_wh = (width, height)``."""
-    return crop_window(box, det_wh, scale=scale)
+    pixels, :func:`snapped`), ``scale`` times its larger side, with the detector
+    input's aspect ``det_wh = (width, height)``."""
+    return crop_window(snapped(box), det_wh, scale=scale)
 
 
 def window_box_to_full(box_n: np.ndarray, crop: CropTransform) -> np.ndarray:
@@ -323,9 +337,10 @@ class Pipeline:
         return out | {"p_wrong": p, "confidence": 1.0 - p, "flagged": flagged}
 
     def _pose(self, fimgs, boxes: np.ndarray, cams, scale: float) -> dict:
-        """The decoded pose network outputs on crops ``scale`` times the boxes."""
+        """The decoded pose network outputs on crops ``scale`` times the boxes
+        (:func:`snapped`)."""
         s = self.settings
-        crops = [crop_window(b, s.crop_wh, scale=scale) for b in boxes]
+        crops = [crop_window(snapped(b), s.crop_wh, scale=scale) for b in boxes]
         x = np.stack([apply_crop(im, c) for im, c in zip(fimgs, crops, strict=True)])
         outputs = pose_rotated(self.backend.pose, x[:, None].astype(np.float32), s.pose_turns)
         decode = self.decode or partial(decode_outputs, settings=s.keypoints)

@@ -261,3 +261,15 @@ def test_recrop_about_the_pose_box_keeps_the_lower_reprojection_error():
             got["box_pose"][i], pose_box(KEYPOINTS, got["q"][i], got["r"][i], CAM)
         )
     np.testing.assert_array_equal(got["box"], once["box"])  # the detector's box stays
+
+
+def test_windows_are_placed_from_snapped_boxes():
+    """Boxes that differ by float rounding (two backends) give the same windows."""
+    from satpose.inference.pipeline import WINDOW_GRID_PX, refine_window, snapped
+
+    box = np.array([100.3, 50.6, 180.2, 120.9])
+    assert np.allclose(snapped(box) / WINDOW_GRID_PX, np.round(snapped(box) / WINDOW_GRID_PX))
+    assert np.abs(snapped(box) - box).max() <= WINDOW_GRID_PX / 2
+    a, b = refine_window(box, (256, 160), 1.4), refine_window(box + 1e-4, (256, 160), 1.4)
+    assert a.as_array().tolist() == b.as_array().tolist()
+    assert np.isnan(snapped(np.array([np.nan, 1.0, 2.0, 3.0]))[0])
