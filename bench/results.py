@@ -318,7 +318,8 @@ def _domains_body(d: dict) -> list[str]:
 
 
 def _onnx_commands(work: Path) -> list[list[str]]:
-    return [_bench("bench_onnx.py", "--run", "tango-quick", "--threads", 2)]
+    args = ["--run", "tango-quick", "--threads", 2, "--render", 100, "--agree", 100]
+    return [_bench("bench_onnx.py", *args, "--exporter", "torchscript")]
 
 
 _ONNX_TIME = re.compile(
