@@ -527,6 +527,19 @@ def _write(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
+def _without_paths(data, work: Path):
+    """``data`` with the work folder's absolute path cut to its name in every string
+    (a result file names no folder of the machine that made it)."""
+    if isinstance(data, dict):
+        return {k: _without_paths(v, work) for k, v in data.items()}
+    if isinstance(data, list):
+        return [_without_paths(v, work) for v in data]
+    if isinstance(data, str):
+        for prefix in {str(work.resolve()), str(work)}:
+            data = data.replace(prefix, work.name)
+    return data
+
+
 def run_section(s: Section, work: Path, results: Path) -> None:
     """Run a section's commands in ``work`` and copy their result into ``results``."""
     # the commands run in the repository, their paths relative to it
@@ -544,8 +557,9 @@ def run_section(s: Section, work: Path, results: Path) -> None:
         else:
             subprocess.run(cmd, check=True, cwd=ROOT)
     data = s.parse(printed) if s.parse else json.loads((ROOT / s.result(work)).read_text())
+    data = _without_paths(data, ROOT / work)
     data["_made_by"] = {
-        "commands": shown,
+        "commands": [_without_paths(c, ROOT / work) for c in shown],
         "wall_s": round(time.monotonic() - t0, 1),
         "cpus": os.cpu_count(),
         "date": time.strftime("%Y-%m-%d"),

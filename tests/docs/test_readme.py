@@ -250,3 +250,14 @@ def test_run_copies_a_commands_result_with_how_it_was_made(results, tmp_path):
     )
     results.run_section(printing, work, res)
     assert json.loads((res / "printed.json").read_text())["speedup"] == 2.5
+
+
+def test_a_result_file_names_no_folder_of_the_machine_that_made_it(tmp_path):
+    spec = importlib.util.spec_from_file_location("results", ROOT / "bench" / "results.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    work = tmp_path / "runs" / "results"
+    data = {"dataset": f"{work}/demo/data", "rows": [{"path": str(work)}], "n": 3}
+    clean = mod._without_paths(data, work)
+    assert clean == {"dataset": "results/demo/data", "rows": [{"path": "results"}], "n": 3}
+    assert str(tmp_path) not in json.dumps(clean)
