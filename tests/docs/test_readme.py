@@ -252,10 +252,8 @@ def test_run_copies_a_commands_result_with_how_it_was_made(results, tmp_path):
     assert json.loads((res / "printed.json").read_text())["speedup"] == 2.5
 
 
-def test_a_result_file_names_no_folder_of_the_machine_that_made_it(tmp_path):
-    spec = importlib.util.spec_from_file_location("results", ROOT / "bench" / "results.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+def test_a_result_file_names_no_folder_of_the_machine_that_made_it(tmp_path, results):
+    mod = results
     work = tmp_path / "runs" / "results"
     data = {"dataset": f"{work}/demo/data", "rows": [{"path": str(work)}], "n": 3}
     clean = mod._without_paths(data, work)
