@@ -128,22 +128,18 @@ class CropSource:
                 f"{want[0]}x{want[1]} (--set model.pose.input_size=[{self.crops.size},"
                 f"{self.crops.size}] or crops of that size)"
             )
-        rng = np.random.default_rng([cfg.seed, 1234])
-        if d.val_data:
+        from satpose.training.splits import split_indices
+
+        what = f"{self.data}: crops"
+        self.train_idx, held = split_indices(
+            len(self.crops), cfg, hold_out=not d.val_data, what=what
+        )
+        if held is None:
             self.val = read_crops(Path(d.val_data))
             if self.val.size != self.crops.size:
                 raise SatposeError(f"{d.val_data}: {self.val.size} px crops, not {self.crops.size}")
-            self.train_idx = np.arange(len(self.crops))
         else:
-            order = rng.permutation(len(self.crops))
-            n_val = max(1, int(round(d.val_fraction * len(self.crops))))
-            if len(self.crops) - n_val < 1:
-                raise SatposeError(f"{self.data}: too few crops to hold out a validation set")
-            self.val = self.crops.subset(np.sort(order[:n_val]))
-            self.train_idx = np.sort(order[n_val:])
-        if d.max_train_images is not None and len(self.train_idx) > d.max_train_images:
-            keep = np.sort(rng.permutation(len(self.train_idx))[: d.max_train_images])
-            self.train_idx = self.train_idx[keep]
+            self.val = self.crops.subset(held)
         if d.max_val_images is not None and len(self.val) > d.max_val_images:
             self.val = self.val.subset(np.arange(d.max_val_images))
         self.n_hard = 0

@@ -37,6 +37,27 @@ def _validation_name(ds: Dataset) -> str | None:
     return None
 
 
+def split_indices(
+    n: int, cfg: TrainConfig, *, hold_out: bool, what: str
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Indices of ``n`` items to train on and, with ``hold_out``, the
+    ``data.val_fraction`` held out for validation (None without); the training ones
+    capped at ``data.max_train_images``; deterministic in the seed. SatposeError when
+    too few are left to train on (``what`` names the items)."""
+    d = cfg.data
+    rng = np.random.default_rng([cfg.seed, 1234])
+    train, val = np.arange(n), None
+    if hold_out:
+        order = rng.permutation(n)
+        n_val = max(1, int(round(d.val_fraction * n)))
+        if n - n_val < 1:
+            raise SatposeError(f"{what}: too few to hold out a validation set")
+        val, train = np.sort(order[:n_val]), np.sort(order[n_val:])
+    if d.max_train_images is not None and len(train) > d.max_train_images:
+        train = train[np.sort(rng.permutation(len(train))[: d.max_train_images])]
+    return train, val
+
+
 def select_splits(ds: Dataset, cfg: TrainConfig) -> TrainSplits:
     """Training and validation labels (and their splits), deterministic in the seed.
 
@@ -45,23 +66,17 @@ def select_splits(ds: Dataset, cfg: TrainConfig) -> TrainSplits:
     """
     d = cfg.data
     train_split = ds.split(d.train_split)
-    train = [lb for lb in train_split.labels if lb.has_pose]
-    rng = np.random.default_rng([cfg.seed, 1234])
+    labelled = [lb for lb in train_split.labels if lb.has_pose]
     val_name = d.val_split or _validation_name(ds)
-    if val_name is not None:
+    what = f"{ds.root}: labelled images"
+    keep, held = split_indices(len(labelled), cfg, hold_out=val_name is None, what=what)
+    train = [labelled[i] for i in keep]
+    if held is None:
         val_split = ds.split(val_name)
         val = [lb for lb in val_split.labels if lb.has_pose]
     else:
-        order = rng.permutation(len(train))
-        n_val = max(1, int(round(d.val_fraction * len(train))))
-        if len(train) - n_val < 1:
-            raise SatposeError(f"{ds.root}: too few labelled images to hold out a validation set")
-        val = [train[i] for i in sorted(order[:n_val])]
-        train = [train[i] for i in sorted(order[n_val:])]
+        val = [labelled[i] for i in held]
         val_split, val_name = train_split, f"{train_split.name} (held out)"
-    if d.max_train_images is not None and len(train) > d.max_train_images:
-        keep = np.sort(rng.permutation(len(train))[: d.max_train_images])
-        train = [train[i] for i in keep]
     if d.max_val_images is not None and len(val) > d.max_val_images:
         val = val[: d.max_val_images]
     if not train or not val:

@@ -294,7 +294,7 @@ class Trainer:
         if validated:
             self.validate(p.epoch, self._meter)
         if time_up or max_up:
-            return ("minutes" if time_up else "max_steps") + (" validated" if validated else "")
+            return "minutes" if time_up else "max_steps"
         if validated or p.step % rt.checkpoint_every == 0:
             self.save()
         return ""
@@ -320,8 +320,8 @@ class Trainer:
             self.save(finished=True)
             return True
         if outcome:
-            outcome, _, validated = outcome.partition(" ")
             self.stopped_by = outcome
+            validated = bool(p.history) and p.history[-1]["step"] == p.step  # just now
             if outcome == "minutes" and p.batch_in_epoch < self.n_batches and not validated:
                 self.validate(p.epoch, meter)
             self.save()
