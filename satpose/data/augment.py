@@ -187,7 +187,8 @@ def rotate_in_plane(
     The image is warped with :func:`in_plane_rotation_matrix` (bilinear, 0
     outside); the label becomes ``q' = q_z(theta) * q``, ``r' = Rz(theta) r``; the
     projected keypoints are recomputed, and the box comes from the rotated mask
-    when one is given (else from the keypoints, a tighter-than-true box).
+    when one is given (else from the keypoints, a tighter-than-true box);
+    ``keypoints_body`` (K, 3) are the spacecraft's keypoints (default Tango's).
     ``camera`` must describe ``image`` (scale it with ``Camera.scaled`` first).
     """
     import cv2
@@ -216,10 +217,14 @@ def random_in_plane_rotation(
     rng: np.random.Generator,
     max_deg: float = 180.0,
     mask: np.ndarray | None = None,
+    keypoints_body: np.ndarray = KEYPOINTS,
 ) -> RotatedSample:
-    """:func:`rotate_in_plane` by an angle uniform in ``[-max_deg, max_deg]``."""
+    """:func:`rotate_in_plane` by an angle uniform in ``[-max_deg, max_deg]``
+    (``keypoints_body``: the spacecraft's keypoints, default Tango's)."""
     theta = np.deg2rad(rng.uniform(-max_deg, max_deg))
-    return rotate_in_plane(image, q, r, camera, float(theta), mask=mask)
+    return rotate_in_plane(
+        image, q, r, camera, float(theta), mask=mask, keypoints_body=keypoints_body
+    )
 
 
 def photometric(

@@ -35,24 +35,27 @@ def mask_bbox(mask: np.ndarray) -> list[float] | None:
     ]
 
 
-def label_box(label: Label, camera: Camera) -> np.ndarray:
+def label_box(label: Label, camera: Camera, keypoints: np.ndarray | None = None) -> np.ndarray:
     """The label's true box in pixels of the dataset image: ``extra["bbox"]`` if
-    present, else the box of the projected Tango keypoints, clipped to the range of
-    pixel centres."""
+    present, else the box of the projected spacecraft ``keypoints`` (K, 3) (default
+    Tango's), clipped to the range of pixel centres."""
     if "bbox" in label.extra:
         return np.asarray(label.extra["bbox"], dtype=np.float64).reshape(4)
     if not label.has_pose:
         raise SatposeError(f"{label.filename}: no bbox and no pose to derive one from")
-    uv = project_points(KEYPOINTS, label.q, label.r, camera)
+    kp = KEYPOINTS if keypoints is None else keypoints
+    uv = project_points(kp, label.q, label.r, camera)
     b = bbox_of_points(uv)
     lim = np.array([camera.width - 1, camera.height - 1] * 2, dtype=np.float64)
     return np.clip(b, 0.0, lim)
 
 
-def label_box_at(label: Label, camera: Camera, size: tuple[int, int]) -> np.ndarray:
+def label_box_at(
+    label: Label, camera: Camera, size: tuple[int, int], keypoints: np.ndarray | None = None
+) -> np.ndarray:
     """:func:`label_box` in pixels of an image of ``size = (width, height)``: scaled
     by the width and height ratios, as :meth:`Camera.scaled` scales the camera."""
-    box = label_box(label, camera)
+    box = label_box(label, camera, keypoints)
     if camera.size == tuple(size):
         return box
     sx, sy = size[0] / camera.width, size[1] / camera.height

@@ -20,8 +20,11 @@ QUAT_NORM_TOL = 1e-3
 _TOL_PX = 0.5  # boxes may reach half a pixel past the image's outer pixel edges
 
 
-def pose_findings(labels: list[Label], camera: Camera) -> list[tuple[int, str, str]]:
-    """``(label index, kind, reason)`` for each bad pose of one split, vectorised."""
+def pose_findings(
+    labels: list[Label], camera: Camera, keypoints: np.ndarray | None = None
+) -> list[tuple[int, str, str]]:
+    """``(label index, kind, reason)`` for each bad pose of one split, vectorised;
+    ``keypoints`` (K, 3): the spacecraft's (default Tango's)."""
     out: list[tuple[int, str, str]] = []
     posed = [i for i, lb in enumerate(labels) if lb.q is not None or lb.r is not None]
     for i in posed:
@@ -44,7 +47,8 @@ def pose_findings(labels: list[Label], camera: Camera) -> list[tuple[int, str, s
     good = ~(q_nan | q_zero | r_bad | behind)
     outside = np.zeros_like(good)
     if np.any(good):
-        outside[good] = ~keypoints_in_frame(q[good], r[good], camera).any(axis=1)
+        inside = keypoints_in_frame(q[good], r[good], camera, keypoints)
+        outside[good] = ~inside.any(axis=1)
     checks = (  # (which labels, kind, reason for label j), in report order
         (q_nan, "quaternion_nan", lambda j: "quaternion is NaN or infinite"),
         (q_zero, "quaternion_zero", lambda j: "quaternion is zero"),
@@ -66,11 +70,15 @@ def pose_findings(labels: list[Label], camera: Camera) -> list[tuple[int, str, s
     return out
 
 
-def keypoints_in_frame(q: np.ndarray, r: np.ndarray, camera: Camera) -> np.ndarray:
-    """``(N, 11)`` bools: which Tango keypoints project inside the image (pixel
-    centres at integers, so the image spans -0.5 .. size - 0.5). Points behind the
-    camera, or folded back by the distortion model, count as outside."""
-    uv = project_points(KEYPOINTS, np.atleast_2d(q), np.atleast_2d(r), camera)
+def keypoints_in_frame(
+    q: np.ndarray, r: np.ndarray, camera: Camera, keypoints: np.ndarray | None = None
+) -> np.ndarray:
+    """``(N, K)`` bools: which of the spacecraft's ``keypoints`` (K, 3) (default the 11
+    of Tango) project inside the image (pixel centres at integers, so the image spans
+    -0.5 .. size - 0.5). Points behind the camera, or folded back by the distortion
+    model, count as outside."""
+    kp = KEYPOINTS if keypoints is None else keypoints
+    uv = project_points(kp, np.atleast_2d(q), np.atleast_2d(r), camera)
     with np.errstate(invalid="ignore"):
         return (
             (uv[..., 0] >= -0.5)
@@ -96,10 +104,10 @@ def _bbox_reason(b: Any, camera: Camera) -> str | None:
     return None
 
 
-def _keypoints_ok(k: Any) -> bool:
+def _keypoints_ok(k: Any, n: int) -> bool:
     return (
         isinstance(k, list)
-        and len(k) == len(KEYPOINTS)
+        and len(k) == n
         and all(
             isinstance(p, list) and len(p) == 2 and all(v is None or _is_number(v) for v in p)
             for p in k
@@ -107,22 +115,25 @@ def _keypoints_ok(k: Any) -> bool:
     )
 
 
-def _visible_ok(v: Any) -> bool:
-    return isinstance(v, list) and len(v) == len(KEYPOINTS) and all(isinstance(x, bool) for x in v)
+def _visible_ok(v: Any, n: int) -> bool:
+    return isinstance(v, list) and len(v) == n and all(isinstance(x, bool) for x in v)
 
 
-def extra_findings(extra: dict, camera: Camera, root: Path) -> list[tuple[str, str, str | None]]:
+def extra_findings(
+    extra: dict, camera: Camera, root: Path, n_keypoints: int | None = None
+) -> list[tuple[str, str, str | None]]:
     """``(kind, reason, file)`` for each bad extra field of one label (bbox, keypoints,
-    keypoints_visible, mask); ``file`` is None where the label file is at fault."""
+    keypoints_visible, mask); ``file`` is None where the label file is at fault.
+    ``n_keypoints``: the spacecraft's (default Tango's 11)."""
     out: list[tuple[str, str, str | None]] = []
-    n = len(KEYPOINTS)
+    n = len(KEYPOINTS) if n_keypoints is None else int(n_keypoints)
     if "bbox" in extra and (why := _bbox_reason(extra["bbox"], camera)):
         out.append(("bbox", why, None))
-    if "keypoints" in extra and not _keypoints_ok(extra["keypoints"]):
+    if "keypoints" in extra and not _keypoints_ok(extra["keypoints"], n):
         out.append(
             ("keypoints", f"keypoints must be {n} x [u, v] numbers (null: not projectable)", None)
         )
-    if "keypoints_visible" in extra and not _visible_ok(extra["keypoints_visible"]):
+    if "keypoints_visible" in extra and not _visible_ok(extra["keypoints_visible"], n):
         out.append(("keypoints", f"keypoints_visible must be {n} booleans", None))
     if "mask" in extra:
         m = extra["mask"]

@@ -6,6 +6,7 @@ SPEED (2019)::
     ROOT/images/<split>/<filename>                          images
     ROOT/masks/<split>/                                     satpose's masks (extra)
     ROOT/camera.json                                        optional (satpose writes one)
+    ROOT/spacecraft.json                                    the object (absent: Tango)
 
 SPEED+ (2021)::
 
@@ -29,6 +30,7 @@ from satpose.data.labels import Label, Layout, read_labels, write_labels
 from satpose.errors import SatposeError
 from satpose.fileio import atomic_write_text
 from satpose.geometry import Camera
+from satpose.spacecraft import SPACECRAFT_FILE, Spacecraft, builtin, read_spacecraft
 
 SPEED_SPLITS = ("train", "test", "real", "real_test")
 SPEEDPLUS_SPLITS = ("synthetic/train", "synthetic/validation", "lightbox/test", "sunlamp/test")
@@ -127,7 +129,8 @@ def _speed_split_names(root: Path) -> list[str]:
 
 
 def _label_files(folder: Path) -> list[Path]:
-    return sorted(f for f in folder.glob("*.json") if f.name != CAMERA_FILE and f.is_file())
+    skip = (CAMERA_FILE, SPACECRAFT_FILE)
+    return sorted(f for f in folder.glob("*.json") if f.name not in skip and f.is_file())
 
 
 def _speedplus_split_names(root: Path) -> list[str]:
@@ -190,20 +193,27 @@ def default_camera(layout: Layout) -> Camera:
     return Camera.speed() if layout == "speed" else Camera.speedplus()
 
 
+def _tango() -> Spacecraft:
+    return builtin("tango")
+
+
 @dataclass
 class Dataset:
-    """A SPEED or SPEED+ dataset on disk."""
+    """A SPEED or SPEED+ dataset on disk, with the spacecraft it shows
+    (``ROOT/spacecraft.json``; Tango where there is none)."""
 
     root: Path
     layout: Layout
     camera: Camera
     _names: list[str] = field(default_factory=list, repr=False)
+    spacecraft: Spacecraft = field(default_factory=_tango, repr=False)
 
     @classmethod
     def open(cls, root: Path | str, *, camera: Camera | None = None) -> Dataset:
         """Open ``root``, detecting its layout. The camera is ``camera`` if given, else
         ``root/camera.json`` if present, else the layout's published camera scaled to
-        the size of the first image when that is not 1920x1200."""
+        the size of the first image when that is not 1920x1200. The spacecraft is
+        ``root/spacecraft.json``'s, Tango without one."""
         root = Path(root)
         layout = detect_layout(root)
         names = _speed_split_names(root) if layout == "speed" else _speedplus_split_names(root)
@@ -216,7 +226,7 @@ class Dataset:
                 size = _first_image_size(root, layout, names)
                 if size is not None and size != camera.size:
                     camera = camera.scaled(*size)
-        return cls(root, layout, camera, names)
+        return cls(root, layout, camera, names, read_spacecraft(root))
 
     def split_names(self) -> list[str]:
         """Names of the splits that have a label file, standard ones first."""

@@ -291,6 +291,7 @@ def validate_dataset(
     names = [ds.resolve(s) for s in splits] if splits else ds.split_names()
     report = Report(str(root), ds.layout, ds.camera)
     jobs: list[str] = []  # images to check
+    n_kp = ds.spacecraft.n_keypoints
     for name in names:
         paths = split_paths(root, ds.layout, name)
         shown, image_dir = str(paths.label_file), str(paths.image_dir)
@@ -321,9 +322,9 @@ def validate_dataset(
                 )
                 continue
             jobs.append(os.path.join(image_dir, lb.filename))  # str: 15k Paths cost 0.3 s
-            for kind, why, file in extra_findings(lb.extra, ds.camera, root):
+            for kind, why, file in extra_findings(lb.extra, ds.camera, root, n_kp):
                 report.problems.append(Problem(file or shown, why, kind, lb.filename))
-        for i, kind, why in pose_findings(labels, ds.camera):
+        for i, kind, why in pose_findings(labels, ds.camera, ds.spacecraft.keypoints):
             report.problems.append(Problem(shown, why, kind, labels[i].filename))
 
     to_decode = np.zeros(len(jobs), bool)

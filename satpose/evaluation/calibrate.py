@@ -39,8 +39,11 @@ def _evidence(loaded, data: Path, split: str | None, batch_size: int, progress: 
     from satpose.inference.confidence import features
     from satpose.inference.pipeline import camera_for
     from satpose.metrics import rotation_error_deg
+    from satpose.spacecraft import check_same_spacecraft
 
     ds = Dataset.open(data)
+    spacecraft = loaded.pipeline.settings.spacecraft
+    check_same_spacecraft(spacecraft, ds.spacecraft, what=str(data))
     sp = ds.split(choose_split(ds, split, None))
     labels = [lb for lb in sp.labels if lb.has_pose]
     if not labels:
@@ -53,7 +56,7 @@ def _evidence(loaded, data: Path, split: str | None, batch_size: int, progress: 
         imgs = [read_gray(sp.image_path(lb)) for lb in chunk]
         res = loaded.pipeline.infer(imgs, ds.camera)
         cams = [camera_for(ds.camera, im.shape[1], im.shape[0]) for im in imgs]
-        xs.append(features(res, cams))
+        xs.append(features(res, cams, spacecraft))
         q_gt = np.stack([lb.q for lb in chunk])
         errs.append(np.nan_to_num(np.asarray(rotation_error_deg(res["q"], q_gt)), nan=180.0))
     return np.concatenate(xs), np.concatenate(errs)

@@ -81,14 +81,17 @@ def evaluate_run(
     are failures (see the module docstring); ``strict`` makes them a SatposeError.
     ``tta`` turns test-time augmentation on or off (None: the run's settings). Without
     ``overwrite``, a folder that already holds a result is a SatposeError, raised
-    before any image is scored (``satpose evaluate`` without ``--overwrite``)."""
+    before any image is scored (``satpose evaluate`` without ``--overwrite``). A
+    dataset of another spacecraft than the model's is a SatposeError naming ``data``."""
     from satpose.data.layout import Dataset
     from satpose.data.validate import check_images, describe_problems
     from satpose.inference.load import load_pipeline, resolve_model
     from satpose.metrics import write_per_image_csv
+    from satpose.spacecraft import check_same_spacecraft, read_spacecraft
 
     source, data = resolve_model(run), Path(data)
     ds = Dataset.open(data)
+    check_same_spacecraft(read_spacecraft(source.folder), ds.spacecraft, what=str(data))
     name = choose_split(ds, split, domain)
     out_dir = Path(out) if out is not None else source.eval_root / name.replace("/", "_")
     if write and not overwrite:
@@ -159,12 +162,13 @@ def _score(
     summary["n_failed"] = len(failed)
     summary["failed"] = [{"filename": k, "reason": v} for k, v in failed.items()]
     if failed:
-        summary, rows = _with_failures(summary, rows, labels, failed, camera)
+        body = pipe.settings.spacecraft.keypoints
+        summary, rows = _with_failures(summary, rows, labels, failed, camera, body)
     return summary, rows
 
 
 def _with_failures(
-    summary: dict[str, Any], rows: list[dict[str, Any]], labels, failed, camera
+    summary: dict[str, Any], rows: list[dict[str, Any]], labels, failed, camera, body=None
 ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """Rows without estimates for the failed images, in label order, and the summary
     over all images; ``readable`` keeps the summary over the usable ones."""
@@ -182,7 +186,7 @@ def _with_failures(
         np.stack([lb.q for lb in bad]),
         np.stack([lb.r for lb in bad]),
         np.full((n, 4), np.nan),
-        np.stack([label_box_at(lb, camera, camera.size) for lb in bad]),
+        np.stack([label_box_at(lb, camera, camera.size, body) for lb in bad]),
     )
     by_name = {r["filename"]: r for r in [*rows, *missing]}
     all_rows = [by_name[lb.filename] for lb in labels]

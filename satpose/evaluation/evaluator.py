@@ -16,16 +16,22 @@ from satpose.geometry import Camera
 from satpose.inference.pipeline import Pipeline
 
 
-def true_boxes(labels: Sequence, images: Sequence[np.ndarray], camera: Camera) -> np.ndarray:
-    """The labels' true boxes ``(N, 4)`` in pixels of their images."""
+def true_boxes(
+    labels: Sequence,
+    images: Sequence[np.ndarray],
+    camera: Camera,
+    keypoints: np.ndarray | None = None,
+) -> np.ndarray:
+    """The labels' true boxes ``(N, 4)`` in pixels of their images (from the
+    spacecraft's ``keypoints`` where a label has no box; default Tango's)."""
     from satpose.data.boxes import label_box_at
 
     pairs = zip(labels, images, strict=True)
-    out = [label_box_at(lb, camera, (im.shape[1], im.shape[0])) for lb, im in pairs]
+    out = [label_box_at(lb, camera, (im.shape[1], im.shape[0]), keypoints) for lb, im in pairs]
     return np.stack(out) if out else np.zeros((0, 4))
 
 
-def _as_pipeline(model, cfg, device) -> tuple[Pipeline, list]:
+def _as_pipeline(model, cfg, device, spacecraft=None) -> tuple[Pipeline, list]:
     """``model`` as a pipeline, and the torch modules to put in eval mode meanwhile."""
     if isinstance(model, Pipeline):
         return model, []
@@ -33,7 +39,8 @@ def _as_pipeline(model, cfg, device) -> tuple[Pipeline, list]:
 
     detector, pose_net = model
     amp = bool(cfg.runtime.amp) if cfg is not None else False
-    return torch_pipeline(detector, pose_net, cfg, device, amp=amp), [detector, pose_net]
+    pipe = torch_pipeline(detector, pose_net, cfg, device, amp=amp, spacecraft=spacecraft)
+    return pipe, [detector, pose_net]
 
 
 def evaluate_labels(
@@ -48,6 +55,7 @@ def evaluate_labels(
     batch_size: int | None = None,
     progress: bool = False,
     desc: str = "evaluate",
+    spacecraft=None,
 ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
     """Score ``labels`` (with poses) of ``split`` (its ``image_path(label)`` finds each
     image) through the detector + crop + pose pipeline.
@@ -58,6 +66,8 @@ def evaluate_labels(
     eval mode meanwhile (their modes are restored). ``camera`` is the dataset's,
     scaled to each image; ``matcher`` maps each image first (histogram matching).
     ``batch_size`` defaults to ``cfg.data.batch_size`` (16 without ``cfg``).
+    ``spacecraft``: the object of a ``(detector, pose_net)`` pair (default Tango); a
+    pipeline's is its settings'.
 
     Returns ``(summary, rows)``: :func:`satpose.metrics.summarize` of the
     :func:`satpose.metrics.per_image_table` rows, plus ``mean_iou_coarse`` (mean IoU
@@ -72,7 +82,8 @@ def evaluate_labels(
     from satpose.data.images import read_gray
     from satpose.metrics import bbox_iou, per_image_table, summarize
 
-    pipe, modules = _as_pipeline(model, cfg, device)
+    pipe, modules = _as_pipeline(model, cfg, device, spacecraft)
+    body = pipe.settings.spacecraft.keypoints
     bs = batch_size or (int(cfg.data.batch_size) if cfg is not None else 16)
     modes = [m.training for m in modules]
     keys = ("q", "r", "box", "box_coarse", "box_pose", "det_ms", "pose_ms")
@@ -91,7 +102,7 @@ def evaluate_labels(
                 parts["method"].append(np.asarray(res.get("method", ["pose"] * len(chunk))))
                 for name, pose in res.get("poses", {}).items():
                     per_method.setdefault(name, []).append(pose)
-                parts["gt"].append(true_boxes(chunk, imgs, camera))
+                parts["gt"].append(true_boxes(chunk, imgs, camera, body))
                 parts["width"].append(np.array([im.shape[1] for im in imgs], float))
                 parts["flagged"].append(np.asarray(res.get("flagged", np.zeros(len(chunk), bool))))
                 bar.update(len(chunk))

@@ -51,42 +51,48 @@ def _angle_deg(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
     return np.asarray(rotation_error_deg(q1, q2), dtype=np.float64).reshape(len(q1))
 
 
-def _fit_px(uv: np.ndarray, conf: np.ndarray, q: np.ndarray, r: np.ndarray, camera) -> float:
+def _fit_px(
+    uv: np.ndarray, conf: np.ndarray, q: np.ndarray, r: np.ndarray, camera, body: np.ndarray
+) -> float:
     """RMS distance (px) of the confident keypoints (0.1 or more) from the body's
-    keypoints projected under ``(q, r)`` (NaN with none, or behind the camera)."""
+    keypoints ``body`` (K, 3) projected under ``(q, r)`` (NaN with none, or behind the
+    camera)."""
     from satpose.geometry import project_points
-    from satpose.tango import KEYPOINTS
 
     use = conf >= 0.1
     if not use.any() or not (np.isfinite(q).all() and np.isfinite(r).all()):
         return float("nan")
-    d = np.linalg.norm(project_points(KEYPOINTS, q, r, camera)[use] - uv[use], axis=1)
+    d = np.linalg.norm(project_points(body, q, r, camera)[use] - uv[use], axis=1)
     return float(np.sqrt(np.mean(d**2)))
 
 
-def _pose_fit(result: Mapping, cameras) -> np.ndarray:
+def _pose_fit(result: Mapping, cameras, spacecraft) -> np.ndarray:
     """``(N, 2)``: how well the reported pose explains the keypoints (RMS px), and
-    that over the same for the pose turned half about the body's z axis (near 1: the
-    keypoints cannot tell the two apart, the attitude may be flipped)."""
+    that over the same for the pose turned half about the body's z axis through the
+    spacecraft's centre (near 1: the keypoints cannot tell the two apart, the
+    attitude may be flipped)."""
     from satpose.geometry import matrix_from_quat
     from satpose.geometry.quaternion import multiply
 
     out = np.zeros((len(result["q"]), 2))
     uv, conf = result["keypoints"], result["keypoint_confidence"]
+    body, centre = spacecraft.keypoints, spacecraft.centre
     for i, cam in enumerate(cameras):
         q, r = np.asarray(result["q"][i]), np.asarray(result["r"][i])
         qf = multiply(q, HALF_TURN_Z)
-        rf = r + (matrix_from_quat(q) - matrix_from_quat(qf)) @ TURN_CENTRE
-        e, ef = _fit_px(uv[i], conf[i], q, r, cam), _fit_px(uv[i], conf[i], qf, rf, cam)
+        rf = r + (matrix_from_quat(q) - matrix_from_quat(qf)) @ centre
+        e = _fit_px(uv[i], conf[i], q, r, cam, body)
+        ef = _fit_px(uv[i], conf[i], qf, rf, cam, body)
         out[i] = [e, e / max(ef, 1e-6)]
     return out
 
 
-def features(result: Mapping, cameras=None) -> np.ndarray:
+def features(result: Mapping, cameras=None, spacecraft=None) -> np.ndarray:
     """``(N, len(FEATURES))`` evidence of each image from a pipeline result (the dict
     of :meth:`~satpose.inference.pipeline.Pipeline.infer`) and its cameras (one per
-    image, for the keypoints' fit); missing evidence (no keypoint head, no transformer,
-    no detector confidence, no cameras) is 0."""
+    image, for the keypoints' fit of the ``spacecraft``'s keypoints, default Tango);
+    missing evidence (no keypoint head, no transformer, no detector confidence, no
+    cameras) is 0."""
     q = np.asarray(result["q"], dtype=np.float64)
     n = len(q)
     out = np.zeros((n, len(FEATURES)))
@@ -108,7 +114,11 @@ def features(result: Mapping, cameras=None) -> np.ndarray:
         out[:, 5] = _angle_deg(qt, q)
         out[:, 6] = np.linalg.norm(rt - r, axis=1) / np.maximum(np.linalg.norm(r, axis=1), 1e-9)
     if cameras is not None and "keypoints" in result:
-        out[:, 7:9] = _pose_fit(result, cameras)
+        if spacecraft is None:
+            from satpose.spacecraft import builtin
+
+            spacecraft = builtin("tango")
+        out[:, 7:9] = _pose_fit(result, cameras, spacecraft)
         out[:, 7] = np.minimum(np.nan_to_num(out[:, 7], nan=1e3), 1e3)  # no fit: worst
     return np.nan_to_num(out, nan=0.0, posinf=1e3)
 

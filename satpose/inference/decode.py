@@ -120,6 +120,7 @@ def decode_outputs(
     crops: Sequence[CropTransform],
     cameras: Sequence[Camera],
     settings: KeypointSettings | None = None,
+    keypoints: np.ndarray | None = None,
 ) -> dict:
     """Every method's pose from the pose network's outputs (see the module docstring).
 
@@ -127,12 +128,14 @@ def decode_outputs(
     else the one method there is), ``method (N,)``: which method gave each reported
     pose (``fused`` falls back to ``transformer`` where PnP fails; a keypoint-only
     network reports ``failed`` and NaN there), ``poses``: ``{method: (q, r)}``, and with
-    the keypoint head ``keypoints (N, 11, 2)`` (full-image pixels),
-    ``keypoint_confidence (N, 11)``, ``reproj_px (N,)`` (the RMS reprojection error of
+    the keypoint head ``keypoints (N, K, 2)`` (full-image pixels),
+    ``keypoint_confidence (N, K)``, ``reproj_px (N,)`` (the RMS reprojection error of
     the reported PnP pose; NaN where the reported pose is not a PnP one) and
-    ``pnp_ok (N,)`` (keypoints-only PnP found a pose).
+    ``pnp_ok (N,)`` (keypoints-only PnP found a pose). ``keypoints`` (K, 3) are the
+    spacecraft's body points PnP fits (default Tango's 11), one per heatmap.
     """
     ks = settings or KeypointSettings()
+    body = KEYPOINTS if keypoints is None else np.asarray(keypoints, dtype=np.float64)
     n = len(crops)
     poses: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     out: dict = {}
@@ -140,6 +143,8 @@ def decode_outputs(
         poses["transformer"] = decode_transformer(outputs, crops, cameras)
     if "heatmaps" in outputs:
         uv, conf = heatmap_keypoints(outputs["heatmaps"], crops)
+        if uv.shape[1] != len(body):
+            raise ValueError(f"{uv.shape[1]} keypoint heatmaps for {len(body)} body keypoints")
         prior = poses.get("transformer")
         q_k, r_k = np.full((n, 4), np.nan), np.full((n, 3), np.nan)
         q_f, r_f = q_k.copy(), r_k.copy()
@@ -150,15 +155,15 @@ def decode_outputs(
                 confidence=conf[i],
                 min_confidence=ks.min_confidence,
                 ransac_px=ks.ransac_crop_px / crops[i].scale,
-                min_inliers=ks.min_inliers,
+                min_inliers=min(ks.min_inliers, len(body)),
             )
-            res = solve_pnp(uv[i], KEYPOINTS, cam, **kw)
+            res = solve_pnp(uv[i], body, cam, **kw)
             if res.ok:
                 q_k[i], r_k[i], ok_k[i], reproj[i] = res.q, res.r, True, res.reproj_px
             if prior is None:
                 method[i] = "keypoints" if res.ok else "failed"
                 continue
-            fused = solve_pnp(uv[i], KEYPOINTS, cam, prior=(prior[0][i], prior[1][i]), **kw)
+            fused = solve_pnp(uv[i], body, cam, prior=(prior[0][i], prior[1][i]), **kw)
             if fused.ok and _plausible(fused.r, prior[1][i], ks.max_t_disagreement):
                 q_f[i], r_f[i], reproj[i] = fused.q, fused.r, fused.reproj_px
             else:  # no PnP pose is reported: no reprojection error either

@@ -78,7 +78,8 @@ def _export_one(module, example, path: Path, outputs: list[str], opset: int, exp
 OUTPUT_DOCS = {
     "t": "(B, 3) du, dv, log_s",
     "q": "(B, 4) allocentric, scalar first",
-    "heatmaps": "(B, 11, h, w) keypoint logits, stride = crop width / w",
+    "heatmaps": "(B, K, h, w) keypoint logits (K: spacecraft.json's keypoints), "
+    "stride = crop width / w",
 }
 
 
@@ -142,7 +143,8 @@ def export_run(
 
     from satpose.config import load_config
     from satpose.inference.onnx_backend import ExportInfo
-    from satpose.inference.torch_backend import load_networks, run_camera
+    from satpose.inference.torch_backend import load_networks, run_camera, run_spacecraft
+    from satpose.spacecraft import SPACECRAFT_FILE, write_spacecraft
     from satpose.zoo import resolve_run
 
     run, out = resolve_run(run), Path(out)
@@ -152,8 +154,9 @@ def export_run(
         raise SatposeError(f"{exporter!r}: unknown exporter (dynamo or torchscript)")
     cfg = load_config(run / "config.yaml")
     camera = run_camera(run)
+    spacecraft = run_spacecraft(run, cfg)
     det, pose = load_networks(run, cfg, "cpu")
-    settings = PipelineSettings.from_config(cfg)
+    settings = PipelineSettings.from_config(cfg, spacecraft)
     det_size, pose_size = settings.detector_input, settings.pose_input
     pose_t, names = _pose_outputs(pose, pose_size)
     out.mkdir(parents=True, exist_ok=True)
@@ -165,6 +168,7 @@ def export_run(
             shutil.copyfile(extra, out / f".{extra.name}.tmp")
             os.replace(out / f".{extra.name}.tmp", out / extra.name)
             files.append(out / extra.name)
+    files.append(write_spacecraft(out, spacecraft))
     hist = run / "train_histogram.json"
     meta = {
         "format": EXPORT_FORMAT,
@@ -199,6 +203,12 @@ def export_run(
         "pose_param": POSE_PARAM,
         "camera": camera.to_dict(),
         "train_histogram": hist.name if hist.is_file() else None,
+        "spacecraft": {
+            "file": SPACECRAFT_FILE,
+            "name": spacecraft.name,
+            "keypoints": spacecraft.n_keypoints,
+            "identity": spacecraft.identity,
+        },
     }
 
     atomic_write_text(out / EXPORT_FILE, json.dumps(meta, indent=2) + "\n")

@@ -6,12 +6,13 @@ The export folder (``satpose export RUN --onnx OUT``) holds::
     OUT/detector.onnx         image (B, 1, h, w) in [0, 1] -> box (B, 4), normalised
                               (B, 5) with the confidence after it (edge_detector)
     OUT/pose.onnx             crop (B, 1, H, W) in [0, 1] -> t (B, 3), q (B, 4) and/or
-                              heatmaps (B, 11, h, w) (the network's heads)
+                              heatmaps (B, K, h, w) (the network's heads)
     OUT/satpose_export.json   camera, input sizes, refinement passes, crop scale,
                               pose parameterisation, test-time augmentation and the
                               decoding's thresholds (pose.decoding; absent in older
                               exports: the defaults)
     OUT/train_histogram.json  the training images' histogram (for --hist-match), if any
+    OUT/spacecraft.json       the object the model is for (absent in older exports: Tango)
 
 Two networks rather than one graph: between them the pipeline resizes, cuts the
 refinement windows and the crop and decodes, with the same numpy / OpenCV code as
@@ -30,6 +31,7 @@ from satpose.errors import SatposeError
 from satpose.fileio import read_json
 from satpose.geometry import Camera
 from satpose.inference.pipeline import Backend, Pipeline, PipelineSettings
+from satpose.spacecraft import read_spacecraft
 
 EXPORT_FILE = "satpose_export.json"
 EXPORT_FORMAT = "satpose-onnx"
@@ -75,7 +77,7 @@ class ExportInfo:
                 folder,
                 folder / d["detector"]["file"],
                 folder / d["pose"]["file"],
-                PipelineSettings.from_export(d),
+                PipelineSettings.from_export(d, read_spacecraft(folder)),
                 Camera.from_dict(d["camera"]),
                 folder / hist if hist else None,
             )

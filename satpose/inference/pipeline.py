@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from functools import partial
 from typing import Any
 
@@ -32,7 +32,7 @@ from satpose.geometry.crop import CropTransform, apply_crop, crop_window, detect
 from satpose.geometry.projection import pose_box
 from satpose.inference.decode import KeypointSettings, decode_outputs
 from satpose.inference.tta import detect_flipped, pose_rotated
-from satpose.tango import KEYPOINTS
+from satpose.spacecraft import Spacecraft, builtin
 
 #: ``decode(outputs, crops, cameras) -> {"q": (N, 4), "r": (N, 3), ...}``: the pose of
 #: each image and whatever else the decoding reports (method, keypoints, ...).
@@ -48,7 +48,8 @@ class PipelineSettings:
     also turned by ``pose_turns`` quarter-turns (1: none); the second crops where PnP
     failed (``retry_crop_scales``) and about each pose's own box (``recrop``), and the
     decoding's thresholds (``keypoints``), as in
-    :class:`~satpose.model.config.KeypointHeadConfig`."""
+    :class:`~satpose.model.config.KeypointHeadConfig`; ``spacecraft``: the object the
+    model is for (PnP's body points, the pose boxes; Tango by default)."""
 
     detector_input: tuple[int, int]
     pose_input: tuple[int, int]
@@ -61,6 +62,7 @@ class PipelineSettings:
     retry_crop_scales: tuple[float, ...] = ()
     recrop: bool = False
     keypoints: KeypointSettings = KeypointSettings()
+    spacecraft: Spacecraft = field(default_factory=lambda: builtin("tango"))
 
     def with_tta(self, on: bool | None) -> PipelineSettings:
         """These settings with test-time augmentation on (the detector's mirrors and
@@ -81,8 +83,9 @@ class PipelineSettings:
         return int(self.pose_input[1]), int(self.pose_input[0])
 
     @classmethod
-    def from_config(cls, cfg) -> PipelineSettings:
-        """From a :class:`~satpose.config.TrainConfig`."""
+    def from_config(cls, cfg, spacecraft: Spacecraft | None = None) -> PipelineSettings:
+        """From a :class:`~satpose.config.TrainConfig` (and the run's spacecraft,
+        default Tango)."""
         d = cfg.model.detector
         return cls(
             tuple(int(v) for v in d.input_size),
@@ -96,13 +99,15 @@ class PipelineSettings:
             tuple(float(v) for v in cfg.model.pose.keypoints.retry_crop_scales),
             bool(cfg.model.pose.keypoints.recrop),
             KeypointSettings.from_config(cfg.model.pose.keypoints),
+            spacecraft or builtin("tango"),
         )
 
     @classmethod
-    def from_export(cls, d: Mapping) -> PipelineSettings:
+    def from_export(cls, d: Mapping, spacecraft: Spacecraft | None = None) -> PipelineSettings:
         """From the fields of ``satpose_export.json`` (refinement and test-time
         augmentation absent in older exports: none; their detectors give no
-        confidence; decoding thresholds absent: the defaults)."""
+        confidence; decoding thresholds absent: the defaults) and the export's
+        spacecraft (default Tango)."""
         return cls(
             tuple(int(v) for v in d["detector"]["input_size"]),
             tuple(int(v) for v in d["pose"]["input_size"]),
@@ -115,6 +120,7 @@ class PipelineSettings:
             tuple(float(v) for v in d["pose"].get("retry_crop_scales", ())),
             bool(d["pose"].get("recrop", False)),
             KeypointSettings.from_dict(d["pose"].get("decoding")),
+            spacecraft or builtin("tango"),
         )
 
 
@@ -314,7 +320,7 @@ class Pipeline:
             **decoded,
             "box": boxes,
             "box_coarse": det.coarse,
-            "box_pose": _pnp_boxes(decoded, cams),
+            "box_pose": _pnp_boxes(decoded, cams, s.spacecraft.keypoints),
             "confidence": det.confidence,
             "det_confidence": det.confidence,
             "flagged": det.flagged,
@@ -332,7 +338,7 @@ class Pipeline:
             return out
         from satpose.inference.confidence import features
 
-        p = cal.p_wrong(features(out, cams))
+        p = cal.p_wrong(features(out, cams, self.settings.spacecraft))
         flagged = out["flagged"] | (p >= cal.threshold)
         return out | {"p_wrong": p, "confidence": 1.0 - p, "flagged": flagged}
 
@@ -343,14 +349,16 @@ class Pipeline:
         crops = [crop_window(snapped(b), s.crop_wh, scale=scale) for b in boxes]
         x = np.stack([apply_crop(im, c) for im, c in zip(fimgs, crops, strict=True)])
         outputs = pose_rotated(self.backend.pose, x[:, None].astype(np.float32), s.pose_turns)
-        decode = self.decode or partial(decode_outputs, settings=s.keypoints)
+        decode = self.decode or partial(
+            decode_outputs, settings=s.keypoints, keypoints=s.spacecraft.keypoints
+        )
         return decode(outputs, crops, cams)
 
     def _recrop(self, fimgs, decoded: dict, cams) -> dict:
         """A second pose pass on crops about the box of each image's reported pose (the
         keypoints projected under it); its PnP pose replaces the first where its
         reprojection error is lower, or where the first is not a PnP pose."""
-        boxes = _pose_boxes(decoded["q"], decoded["r"], cams)
+        boxes = _pose_boxes(decoded["q"], decoded["r"], cams, self.settings.spacecraft.keypoints)
         rows = np.flatnonzero(_usable(boxes, np.zeros((len(boxes), 4)))[1])  # finite, not empty
         if not len(rows):
             return decoded
@@ -361,22 +369,24 @@ class Pipeline:
         return _take_rows(decoded, new, rows, found & (~before | (rp_new < rp_old)))
 
 
-def _pose_boxes(q: np.ndarray, r: np.ndarray, cams: Sequence[Camera]) -> np.ndarray:
-    """``(N, 4)``: the box of the Tango keypoints projected under each pose (NaN where
-    the pose is not finite or lies behind the camera)."""
+def _pose_boxes(
+    q: np.ndarray, r: np.ndarray, cams: Sequence[Camera], keypoints: np.ndarray
+) -> np.ndarray:
+    """``(N, 4)``: the box of the spacecraft's ``keypoints`` (K, 3) projected under each
+    pose (NaN where the pose is not finite or lies behind the camera)."""
     out = np.full((len(q), 4), np.nan)
     for i, cam in enumerate(cams):
         if np.isfinite(q[i]).all() and np.isfinite(r[i]).all():
-            out[i] = pose_box(KEYPOINTS, q[i], r[i], cam)
+            out[i] = pose_box(keypoints, q[i], r[i], cam)
     return out
 
 
-def _pnp_boxes(decoded: Mapping, cams: Sequence[Camera]) -> np.ndarray:
+def _pnp_boxes(decoded: Mapping, cams: Sequence[Camera], keypoints: np.ndarray) -> np.ndarray:
     """The pose boxes (:func:`_pose_boxes`) of the images whose reported pose is a PnP
     one, NaN elsewhere (no keypoint method: NaN everywhere)."""
     if "reproj_px" not in decoded:
         return np.full((len(decoded["q"]), 4), np.nan)
-    boxes = _pose_boxes(decoded["q"], decoded["r"], cams)
+    boxes = _pose_boxes(decoded["q"], decoded["r"], cams, keypoints)
     return np.where(_pnp_found(decoded)[:, None], boxes, np.nan)
 
 

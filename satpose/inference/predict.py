@@ -60,7 +60,7 @@ class Prediction:
     confidence: float = float("nan")
     flagged: bool = False
     #: which method gave the pose (transformer, keypoints, fused, or failed), and with
-    #: the keypoint head the keypoints (11, 2) in image pixels, their confidences and
+    #: the keypoint head the keypoints (K, 2) in image pixels, their confidences and
     #: the PnP pose's RMS reprojection error (px)
     method: str = ""
     keypoints: np.ndarray | None = None

@@ -33,11 +33,31 @@ def torch_backend(detector, pose_net, device="cpu", *, amp: bool = False) -> Bac
     return Backend(detect, pose, name="torch")
 
 
-def torch_pipeline(detector, pose_net, cfg, device="cpu", *, amp: bool = False) -> Pipeline:
-    """The pipeline of two torch networks with the settings of config ``cfg``."""
+def torch_pipeline(
+    detector, pose_net, cfg, device="cpu", *, amp: bool = False, spacecraft=None
+) -> Pipeline:
+    """The pipeline of two torch networks with the settings of config ``cfg``, for
+    ``spacecraft`` (default Tango)."""
     return Pipeline(
-        torch_backend(detector, pose_net, device, amp=amp), PipelineSettings.from_config(cfg)
+        torch_backend(detector, pose_net, device, amp=amp),
+        PipelineSettings.from_config(cfg, spacecraft),
     )
+
+
+def run_spacecraft(folder: Path, cfg):
+    """The spacecraft of a run (or shipped model) folder (Tango without a
+    ``spacecraft.json``); a one-line SatposeError when its keypoint count is not the
+    pose network's."""
+    from satpose.spacecraft import SPACECRAFT_FILE, read_spacecraft
+
+    sc = read_spacecraft(folder)
+    k = cfg.model.pose.keypoints.n_keypoints
+    if "keypoints" in cfg.model.pose.heads and sc.n_keypoints != k:
+        raise SatposeError(
+            f"{Path(folder) / SPACECRAFT_FILE}: {sc.n_keypoints} keypoints, but the run's "
+            f"pose network has {k} keypoint heatmaps"
+        )
+    return sc
 
 
 def run_camera(run: Path) -> Camera:
@@ -79,8 +99,10 @@ def run_pipeline(folder: Path, device: str = "cpu"):
 
     folder = Path(folder)
     cfg = load_config(folder / "config.yaml")
+    spacecraft = run_spacecraft(folder, cfg)
     det, pose = load_networks(folder, cfg, device)
-    return torch_pipeline(det, pose, cfg, device), cfg, run_camera(folder)
+    pipe = torch_pipeline(det, pose, cfg, device, spacecraft=spacecraft)
+    return pipe, cfg, run_camera(folder)
 
 
 def load_run(run: str | Path, device: str = "cpu"):

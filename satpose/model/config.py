@@ -30,7 +30,12 @@ class KeypointHeadConfig(BaseModel):
     pixels, and needs ``min_inliers`` of them; the fused pose keeps the transformer's
     where PnP's position lies farther than ``max_t_disagreement`` times its range from
     the transformer's. The defaults are the values these had as code constants, so
-    that run folders written before load as they were."""
+    that run folders written before load as they were.
+
+    ``n_keypoints`` is the number of heatmaps, one per keypoint of the spacecraft:
+    ``satpose train`` sets it from the dataset's ``spacecraft.json`` (a config without
+    it, every run written before: Tango's 11). ``min_inliers`` above the spacecraft's
+    keypoint count means all of them."""
 
     model_config = ConfigDict(extra="forbid")
 
@@ -42,8 +47,9 @@ class KeypointHeadConfig(BaseModel):
     recrop: bool = False
     min_confidence: float = Field(0.1, ge=0.0, le=1.0)
     ransac_crop_px: float = Field(4.0, gt=0.0)
-    min_inliers: int = Field(6, ge=4, le=11)
+    min_inliers: int = Field(6, ge=4, le=256)
     max_t_disagreement: float = Field(0.5, gt=0.0)
+    n_keypoints: int = Field(11, ge=4, le=256)
 
     @model_validator(mode="after")
     def _check(self) -> KeypointHeadConfig:
@@ -61,8 +67,8 @@ class PoseNetConfig(BaseModel):
     ``features_only``; for EfficientNet 0..4 are strides 2, 4, 8, 16, 32): P_t feeds
     the translation channel, P_r the orientation channel, and they must differ.
     ``heads`` names what the network predicts: ``transformer`` (the paper's two
-    channels: translation and attitude) and/or ``keypoints`` (heatmaps of the 11
-    Tango keypoints, for PnP), both on one backbone.
+    channels: translation and attitude) and/or ``keypoints`` (heatmaps of the
+    spacecraft's keypoints, ``keypoints.n_keypoints``, for PnP), both on one backbone.
     """
 
     model_config = ConfigDict(extra="forbid")

@@ -98,7 +98,7 @@ class TransformerChannel(nn.Module):
 
 class DualChannelPoseNet(nn.Module):
     """Crop ``(B, in_chans, H, W)`` in [0, 1] -> ``{"t": (B, 3), "q": (B, 4)}`` and/or
-    ``{"heatmaps": (B, 11, h, w)}``, by ``cfg.heads``.
+    ``{"heatmaps": (B, K, h, w)}`` (K = ``cfg.keypoints.n_keypoints``), by ``cfg.heads``.
 
     ``t`` is :mod:`~satpose.model.pose_param`'s ``(du, dv, log_s)``, ``q`` the
     allocentric unit quaternion; decode with
@@ -129,11 +129,10 @@ class DualChannelPoseNet(nn.Module):
             self.orientation = TransformerChannel(chans[cfg.level_r], 4, cfg)
         if use_k:
             from satpose.model.keypoint_head import KeypointHead
-            from satpose.tango import KEYPOINTS
 
             kl = cfg.keypoints.levels
             self.keypoint_head = KeypointHead(
-                [chans[lv] for lv in kl], cfg.keypoints.channels, len(KEYPOINTS)
+                [chans[lv] for lv in kl], cfg.keypoints.channels, cfg.keypoints.n_keypoints
             )
             self.heatmap_stride = int(self.strides[kl[0]])
 

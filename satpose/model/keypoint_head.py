@@ -1,6 +1,6 @@
-"""The keypoint head: heatmaps of the 11 Tango keypoints from the pose network's
-backbone features (the "HRNet + PnP" family of the paper's Table II, and the approach
-of the SPEC2019 winners and SPNv2).
+"""The keypoint head: heatmaps of the spacecraft's keypoints (Tango's 11 by default)
+from the pose network's backbone features (the "HRNet + PnP" family of the paper's
+Table II, and the approach of the SPEC2019 winners and SPNv2).
 
 A light FPN-style decoder: a 1x1 lateral convolution per backbone level, top-down
 nearest-neighbour upsampling and sums down to the finest level, two 3x3

@@ -1,5 +1,6 @@
-"""Pose overlays: the projected Tango wireframe, body axes and boxes of the true and the
-estimated pose drawn over an image (OpenCV, anti-aliased, sub-pixel)."""
+"""Pose overlays: the projected wireframe of the spacecraft (Tango by default), body axes
+and boxes of the true and the estimated pose drawn over an image (OpenCV, anti-aliased,
+sub-pixel)."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ import cv2
 import numpy as np
 
 from satpose.geometry import Camera, project_points
-from satpose.tango import KEYPOINTS, WIREFRAME_EDGES
+from satpose.spacecraft import Spacecraft, builtin
 
 TRUE_COLOUR = (80, 220, 60)  # BGR green
 EST_COLOUR = (40, 140, 255)  # BGR orange
@@ -79,18 +80,28 @@ def draw_pose(
     camera: Camera,
     colour: tuple[int, int, int],
     thickness: int = 1,
-    axis_length: float = AXIS_LENGTH_M,
+    axis_length: float | None = None,
+    spacecraft: Spacecraft | None = None,
 ) -> np.ndarray:
-    """Draw one pose in place on a BGR uint8 image: wireframe, body axes (labelled), box.
+    """Draw one pose in place on a BGR uint8 image: the ``spacecraft``'s wireframe
+    (its ``edges``; its keypoints as dots where it has none; default Tango), body axes
+    (labelled, ``axis_length`` m: default the spacecraft's span), box.
 
     ``camera`` must describe ``img`` (scale it with ``Camera.scaled`` for resized
     images). Points behind the camera are skipped, never mirrored.
     """
+    sc = spacecraft or builtin("tango")
+    if axis_length is None:
+        axis_length = AXIS_LENGTH_M if sc.name == "tango" else float(sc.span)
     if img.shape[1] != camera.width or img.shape[0] != camera.height:
         camera = camera.scaled(img.shape[1], img.shape[0])
-    uv = project_points(KEYPOINTS, pose.q, pose.r, camera)
-    for i, j in WIREFRAME_EDGES:
+    uv = project_points(sc.keypoints, pose.q, pose.r, camera)
+    for i, j in sc.edges:
         _line(img, uv[i], uv[j], colour, thickness)
+    if not sc.edges:
+        for p in uv[np.isfinite(uv).all(1)]:
+            centre = tuple(int(round(v * (1 << _SHIFT))) for v in p)
+            cv2.circle(img, centre, (thickness + 2) << _SHIFT, colour, -1, cv2.LINE_AA, _SHIFT)
     axes_body = np.vstack([np.zeros(3), np.eye(3) * axis_length])
     uva = project_points(axes_body, pose.q, pose.r, camera)
     font_scale = max(0.35, img.shape[0] / 900.0)
@@ -135,15 +146,17 @@ def draw_overlay(
     true: Pose | None,
     estimated: Pose | None,
     caption: str | Sequence[str] = (),
+    spacecraft: Spacecraft | None = None,
 ) -> np.ndarray:
-    """A BGR copy of ``image`` with the true pose (green) and the estimate (orange) drawn
-    over it, a legend, and optional caption lines in the top-left corner."""
+    """A BGR copy of ``image`` with the true pose (green) and the estimate (orange) of
+    the ``spacecraft`` (default Tango) drawn over it, a legend, and optional caption
+    lines in the top-left corner."""
     img = to_bgr(image)
     thick = max(1, round(img.shape[0] / 500))
     if true is not None:
-        draw_pose(img, true, camera, TRUE_COLOUR, thick)
+        draw_pose(img, true, camera, TRUE_COLOUR, thick, spacecraft=spacecraft)
     if estimated is not None:
-        draw_pose(img, estimated, camera, EST_COLOUR, thick)
+        draw_pose(img, estimated, camera, EST_COLOUR, thick, spacecraft=spacecraft)
     lines: list[tuple[str, tuple[int, int, int]]] = []
     if true is not None:
         lines.append(("true", TRUE_COLOUR))

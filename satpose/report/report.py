@@ -29,6 +29,7 @@ from satpose.report.sections import (
     training_section,
     tuning_section,
 )
+from satpose.spacecraft import read_spacecraft
 
 __all__ = ["ReportFiles", "build_report", "run_metrics", "table2_text"]
 
@@ -86,7 +87,7 @@ def build_report(
     evaluated = metrics.get("dataset") if isinstance(metrics.get("dataset"), str) else None
     shown_split = metrics.get("split", split_name)
     locate, camera = image_source(run, shown_split, Path(data) if data else None, evaluated)
-    sections.append(gallery_section(table, locate, camera))
+    sections.append(gallery_section(table, locate, camera, read_spacecraft(run)))
     tr = training_section(run)
     if tr is not None:
         sections.append(tr)

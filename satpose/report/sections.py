@@ -149,7 +149,9 @@ def gallery_picks(score: np.ndarray) -> list[tuple[str, int]]:
     return [(k, i) for k, i in picks if not (i in seen or seen.add(i))]
 
 
-def _overlay_png(img: np.ndarray, camera: Camera, t: PerImage, i: int) -> bytes | None:
+def _overlay_png(
+    img: np.ndarray, camera: Camera, t: PerImage, i: int, spacecraft=None
+) -> bytes | None:
     """Image ``i`` resized to the gallery's size with both poses drawn, as PNG."""
     import cv2
 
@@ -167,13 +169,17 @@ def _overlay_png(img: np.ndarray, camera: Camera, t: PerImage, i: int) -> bytes 
         camera,
         Pose(t.block("q_gt")[i], t.block("r_gt")[i], t.block("box_gt")[i] * scale_box),
         Pose(t.block("q_est")[i], t.block("r_est")[i], t.block("box_est")[i] * scale_box),
+        spacecraft=spacecraft,
     )
     ok, png = cv2.imencode(".png", over)
     return png.tobytes() if ok else None
 
 
-def gallery_section(t: PerImage, locate: Locate | None, camera: Camera | None) -> Section:
-    """The best, median and worst images with the true and estimated pose drawn."""
+def gallery_section(
+    t: PerImage, locate: Locate | None, camera: Camera | None, spacecraft=None
+) -> Section:
+    """The best, median and worst images with the true and estimated pose of the
+    ``spacecraft`` (default Tango) drawn."""
     import cv2
 
     sec = Section("Gallery: best, median and worst images by SPEED score")
@@ -188,7 +194,7 @@ def gallery_section(t: PerImage, locate: Locate | None, camera: Camera | None) -
         if img is None:
             sec.text += f" {names[i]}: image not readable."
             continue
-        png = _overlay_png(img, camera, t, i)
+        png = _overlay_png(img, camera, t, i, spacecraft)
         if png is not None:
             cap = (
                 f"{kind}: {names[i]}, score {t['score_speed'][i]:.4f}, "

@@ -134,10 +134,12 @@ def _as_failed(q: np.ndarray, r: np.ndarray, q_gt: np.ndarray) -> tuple[np.ndarr
     return q, r
 
 
-def evaluate_crops(net, crops: CropSet, cfg: TrainConfig) -> tuple[dict[str, Any], list[dict]]:
+def evaluate_crops(
+    net, crops: CropSet, cfg: TrainConfig, keypoints: np.ndarray | None = None
+) -> tuple[dict[str, Any], list[dict]]:
     """Score the pose network on validation crops, decoded as the pipeline decodes
-    (:func:`~satpose.inference.decode.decode_outputs` with the config's thresholds,
-    no test-time aids):
+    (:func:`~satpose.inference.decode.decode_outputs` with the config's thresholds and
+    the spacecraft's ``keypoints`` (K, 3), default Tango's; no test-time aids):
     ``(summary, rows)`` as :func:`satpose.metrics.summarize` and
     :func:`~satpose.metrics.per_image_table` give them (no boxes), a crop without a
     pose counted as 180 deg and 100 %; the summary also holds ``methods`` (each
@@ -156,7 +158,7 @@ def evaluate_crops(net, crops: CropSet, cfg: TrainConfig) -> tuple[dict[str, Any
     s, cam = crops.size, crop_camera(crops)
     windows = [CropTransform(*c, s, s) for c in crops.crop]
     settings = KeypointSettings.from_config(cfg.model.pose.keypoints)
-    dec = decode_outputs(out, windows, [cam] * len(windows), settings)
+    dec = decode_outputs(out, windows, [cam] * len(windows), settings, keypoints)
     names = [str(i) for i in range(len(crops))]
 
     def table(q, r):

@@ -74,6 +74,24 @@ def _any_rank(flag: bool, info: DistInfo) -> bool:
     return all_reduce_sum(torch.tensor([1.0 if flag else 0.0]), info).item() != 0
 
 
+#: The keypoint head's layer with one output channel per keypoint.
+KEYPOINT_OUT = "keypoint_head.out."
+
+
+def keypoint_count_note(module: torch.nn.Module, state: dict[str, torch.Tensor]) -> str | None:
+    """Where ``state`` (weights to start from) has another number of keypoint heatmaps
+    than ``module``: replaces, in place, the tensors of the head's last layer by
+    ``module``'s own (random) ones and returns the line that says so; else None."""
+    own = module.state_dict()
+    key = KEYPOINT_OUT + "weight"
+    if key not in own or key not in state or own[key].shape == state[key].shape:
+        return None
+    before, after = int(state[key].shape[0]), int(own[key].shape[0])
+    for k in [k for k in state if k.startswith(KEYPOINT_OUT)]:
+        state[k] = own[k]
+    return f"keypoint head re-initialised: {before} -> {after} keypoints"
+
+
 @dataclass
 class Networks:
     """The detector and pose network (plain modules: saved and validated), the modules
@@ -145,7 +163,9 @@ class Networks:
         except for pose-network heads that one side lacks (a head not in the weights
         starts from random weights; one this config does not use is dropped).
         Returns a line for each such head. A run that does not train the detector
-        may start from a pose-network run without one (a crop dataset's)."""
+        may start from a pose-network run without one (a crop dataset's). Weights of
+        a spacecraft with another number of keypoints load but for the keypoint head's
+        last layer, which starts from random weights (:func:`keypoint_count_note`)."""
         from satpose.model.weights import load_state_dict_checked, load_weights
         from satpose.zoo import resolve_run
 
@@ -156,6 +176,10 @@ class Networks:
             if kind == "detector" and not self.train_detector and not path.is_file():
                 continue
             state, _ = load_weights(path, kind=kind)
+            note = keypoint_count_note(module, state) if kind == "pose" else None
+            if note:
+                notes.append(f"{path}: {note}")
+                self.random_heads += ("keypoints",)
             heads = getattr(module, "HEAD_MODULES", {})
             optional = tuple(m for mods in heads.values() for m in mods)
             skipped = load_state_dict_checked(module, state, path, optional=optional)

@@ -4,6 +4,7 @@
 
     RUN/config.yaml            the full resolved config
     RUN/dataset.json           dataset path, layout, camera, splits used
+    RUN/spacecraft.json        the object the networks are for (the dataset's)
     RUN/train_histogram.json   mean gray-level CDF of training images
     RUN/checkpoints/last.ckpt  the full training state (satpose.training.checkpoint)
     RUN/pose.safetensors       best pose network (validation SPEED score)
@@ -30,6 +31,8 @@ from satpose.config import TrainConfig, load_config
 from satpose.errors import SatposeError
 from satpose.fileio import atomic_write_text
 from satpose.locks import entries
+from satpose.spacecraft import Spacecraft, check_same_spacecraft, read_spacecraft
+from satpose.spacecraft import write_spacecraft as _write_spacecraft
 from satpose.training import checkpoint as ckpt
 
 CKPT_NAME = "checkpoints/last.ckpt"
@@ -76,8 +79,29 @@ def _config_core(cfg: TrainConfig) -> dict:
     return d
 
 
-def prepare_run_dir(out: Path, cfg: TrainConfig, *, resume: bool, overwrite: bool) -> bool:
-    """Check ``out`` for a previous run; returns True when training resumes from it."""
+def for_spacecraft(cfg: TrainConfig, spacecraft: Spacecraft) -> TrainConfig:
+    """``cfg`` with the pose network's keypoint heatmaps one per keypoint of
+    ``spacecraft`` (``model.pose.keypoints.n_keypoints``); ``cfg`` itself when it has
+    that many already."""
+    if cfg.model.pose.keypoints.n_keypoints == spacecraft.n_keypoints:
+        return cfg
+    from satpose.config import apply_overrides
+
+    return apply_overrides(cfg, {"model.pose.keypoints.n_keypoints": spacecraft.n_keypoints})
+
+
+def prepare_run_dir(
+    out: Path,
+    cfg: TrainConfig,
+    *,
+    resume: bool,
+    overwrite: bool,
+    spacecraft: Spacecraft | None = None,
+    data: Path | None = None,
+) -> bool:
+    """Check ``out`` for a previous run; returns True when training resumes from it.
+    Resuming with ``data`` of another ``spacecraft`` than the run's is a SatposeError
+    naming ``data``."""
     out = Path(out)
     last = out / CKPT_NAME
     cfg_file = out / "config.yaml"
@@ -90,6 +114,9 @@ def prepare_run_dir(out: Path, cfg: TrainConfig, *, resume: bool, overwrite: boo
         return False
     if not resume:
         raise SatposeError(f"{out}: a run already exists here (use --resume or --overwrite)")
+    if spacecraft is not None:
+        what = f"{data} (resuming {out})" if data is not None else str(out)
+        check_same_spacecraft(read_spacecraft(out), spacecraft, what=what)
     old = load_config(cfg_file)
     if _config_core(old) != _config_core(cfg):
         raise SatposeError(
@@ -129,11 +156,15 @@ def write_run_records(
     dataset: dict[str, Any],
     train_images: Sequence[Path],
     read: Callable[[Path], np.ndarray],
+    spacecraft: Spacecraft | None = None,
 ) -> None:
-    """``config.yaml``, ``dataset.json`` (the record ``dataset``) and
-    ``train_histogram.json`` (from ``train_images``, read with ``read``)."""
+    """``config.yaml``, ``dataset.json`` (the record ``dataset``),
+    ``train_histogram.json`` (from ``train_images``, read with ``read``) and
+    ``spacecraft.json`` (``spacecraft``, when given)."""
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "config.yaml", cfg.to_yaml())
+    if spacecraft is not None:
+        _write_spacecraft(out, spacecraft)
     atomic_write_text(out / "dataset.json", json.dumps(dataset, indent=2) + "\n")
     hist = build_train_histogram(train_images, read)
     atomic_write_text(out / "train_histogram.json", json.dumps(hist) + "\n")

@@ -14,6 +14,9 @@ the record written to ``dataset.json`` and which networks it selects.
   ``data.mine_copies`` the crops on which the starting weights find too few
   keypoints are repeated that many more times (hard-example mining, once per run:
   ``mined.json`` in the run folder).
+
+Each source has the ``spacecraft`` its data shows (``spacecraft.json`` at the dataset's
+or crop folder's root, Tango without one): the run is built for its keypoints.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ from satpose.config import TrainConfig
 from satpose.errors import SatposeError
 from satpose.evaluation import evaluate_labels
 from satpose.fileio import atomic_write_text, read_json
+from satpose.spacecraft import SPACECRAFT_FILE, check_same_spacecraft, read_spacecraft
 
 MINED = "mined.json"
 
@@ -57,6 +61,7 @@ class ImageSource:
 
         self.data, self.cfg = Path(data), cfg
         self.ds = Dataset.open(self.data)
+        self.spacecraft = self.ds.spacecraft
         # every image checked before the first step: one message listing the bad ones
         self.splits = check_split_images(
             self.ds, select_splits(self.ds, cfg), skip_bad=skip_bad_images
@@ -76,6 +81,7 @@ class ImageSource:
             matcher=build_matcher(self.ds, cfg.data.hist_match_target),
             mask_path=sp.train_split.mask_path,
             backgrounds=background_bank(cfg),
+            keypoints=self.spacecraft.keypoints,
         )
 
     def prepare(self, out: Path, is_main: bool) -> list[str]:
@@ -84,7 +90,10 @@ class ImageSource:
 
     def validate(self, nets, device) -> tuple[dict[str, Any], list[dict[str, Any]]]:
         sp, model = self.splits, (nets.detector, nets.pose)
-        return evaluate_labels(model, sp.val, sp.val_split, self.ds.camera, self.cfg, device)
+        return evaluate_labels(
+            model, sp.val, sp.val_split, self.ds.camera, self.cfg, device,
+            spacecraft=self.spacecraft,
+        )  # fmt: skip
 
     def record(self) -> dict[str, Any]:
         sp = self.splits
@@ -121,6 +130,8 @@ class CropSource:
         self.data, self.cfg = Path(data), cfg
         d = cfg.data
         self.crops = read_crops(self.data)
+        self.spacecraft = read_spacecraft(self.data)
+        _check_keypoint_count(self.data, self.crops, self.spacecraft.n_keypoints)
         want = tuple(int(v) for v in cfg.model.pose.input_size)
         if want != (self.crops.size, self.crops.size):
             raise SatposeError(
@@ -135,7 +146,10 @@ class CropSource:
             len(self.crops), cfg, hold_out=not d.val_data, what=what
         )
         if held is None:
-            self.val = read_crops(Path(d.val_data))
+            val = Path(d.val_data)
+            check_same_spacecraft(self.spacecraft, read_spacecraft(val), what=f"{val}")
+            self.val = read_crops(val)
+            _check_keypoint_count(val, self.val, self.spacecraft.n_keypoints)
             if self.val.size != self.crops.size:
                 raise SatposeError(f"{d.val_data}: {self.val.size} px crops, not {self.crops.size}")
         else:
@@ -185,13 +199,20 @@ class CropSource:
         if not self.cfg.weights:
             raise SatposeError("data.mine_copies: mining needs starting weights (--weights)")
         net = keypoint_net(self.cfg.weights)
+        have = net.cfg.keypoints.n_keypoints
+        if have != self.spacecraft.n_keypoints:
+            raise SatposeError(
+                f"data.mine_copies: {self.cfg.weights} finds {have} keypoints, the crops of "
+                f"{self.data} have {self.spacecraft.n_keypoints}: mine with weights of this "
+                "spacecraft"
+            )
         train = self.crops.subset(self.train_idx)
         return self.train_idx[hard_crops(net, train, d.mine_max_px, d.mine_min_good)]
 
     def validate(self, nets, device) -> tuple[dict[str, Any], list[dict[str, Any]]]:
         from satpose.training.crop_data import evaluate_crops
 
-        return evaluate_crops(nets.pose, self.val, self.cfg)
+        return evaluate_crops(nets.pose, self.val, self.cfg, self.spacecraft.keypoints)
 
     def record(self) -> dict[str, Any]:
         from satpose.data.crops import crop_camera
@@ -210,6 +231,16 @@ class CropSource:
 
     def sample_images(self, n: int = 64) -> list[np.ndarray]:
         return list(self.crops.images[self.train_idx[:n]])
+
+
+def _check_keypoint_count(folder: Path, crops, n: int) -> None:
+    """A one-line SatposeError when a crop folder's keypoint columns are not the
+    spacecraft's ``n``."""
+    k = int(crops.kp.shape[1])
+    if k != n:
+        raise SatposeError(
+            f"{folder}: its crops hold {k} keypoints, its {SPACECRAFT_FILE} names {n}"
+        )
 
 
 def open_source(data: Path, cfg: TrainConfig, *, skip_bad_images: bool = False):

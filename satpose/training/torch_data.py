@@ -89,12 +89,18 @@ def augment_crop(img_u8: np.ndarray, aug: AugmentConfig, rng: np.random.Generato
 
 
 def keypoint_targets(
-    q: np.ndarray, r: np.ndarray, camera: Camera, crop: CropTransform
+    q: np.ndarray,
+    r: np.ndarray,
+    camera: Camera,
+    crop: CropTransform,
+    keypoints: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The 11 Tango keypoints of pose ``(q, r)`` in crop pixels ``(11, 2)`` float32 and
-    whether each lies inside the crop ``(11,)`` (projected from the pose, so SPEED
-    labels without keypoints get them too, and in-plane rotations stay consistent)."""
-    uv = crop.to_crop(project_points(KEYPOINTS, q, r, camera))
+    """The spacecraft's ``keypoints`` (K, 3) (default Tango's 11) of pose ``(q, r)`` in
+    crop pixels ``(K, 2)`` float32 and whether each lies inside the crop ``(K,)``
+    (projected from the pose, so SPEED labels without keypoints get them too, and
+    in-plane rotations stay consistent)."""
+    body = KEYPOINTS if keypoints is None else keypoints
+    uv = crop.to_crop(project_points(body, q, r, camera))
     ok = np.all(np.isfinite(uv), axis=1)
     ok &= (uv[:, 0] >= -0.5) & (uv[:, 0] <= crop.out_w - 0.5)
     ok &= (uv[:, 1] >= -0.5) & (uv[:, 1] <= crop.out_h - 0.5)
@@ -106,7 +112,9 @@ def _has_mask_head(dcfg) -> bool:
 
 
 class PoseTrainDataset(Dataset):
-    """Training items for both networks from a list of labels (see the module doc)."""
+    """Training items for both networks from a list of labels (see the module doc);
+    ``keypoints`` (K, 3): the spacecraft's (default Tango's), the keypoint targets and
+    the boxes of labels without one."""
 
     def __init__(
         self,
@@ -120,8 +128,10 @@ class PoseTrainDataset(Dataset):
         matcher: HistogramMatcher | None = None,
         mask_path=None,
         backgrounds=None,
+        keypoints: np.ndarray | None = None,
     ) -> None:
         self.labels = [lb for lb in labels if lb.has_pose]
+        self.keypoints = KEYPOINTS if keypoints is None else np.asarray(keypoints)
         if not self.labels:
             raise SatposeError("no labelled images to train on")
         self.image_path = image_path
@@ -153,8 +163,9 @@ class PoseTrainDataset(Dataset):
         rotated consistently (:func:`satpose.data.augment.random_in_plane_rotation`)."""
         from satpose.data.augment import random_in_plane_rotation
 
+        max_deg = self.cfg.data.augment.max_rotate_deg
         rs = random_in_plane_rotation(
-            img, label.q, label.r, cam, rng, self.cfg.data.augment.max_rotate_deg, mask=mask
+            img, label.q, label.r, cam, rng, max_deg, mask=mask, keypoints_body=self.keypoints
         )
         return rs.image, rs.q, rs.r, np.asarray(rs.bbox, dtype=np.float64), rs.mask
 
@@ -195,7 +206,7 @@ class PoseTrainDataset(Dataset):
             img = self.matcher(img)
         h, w = img.shape
         # labels and camera are in the dataset's image size
-        cam, box = self.camera, label_box_at(label, self.camera, (w, h))
+        cam, box = self.camera, label_box_at(label, self.camera, (w, h), self.keypoints)
         if cam.size != (w, h):
             cam = cam.scaled(w, h)
         d = self.cfg.data
@@ -242,7 +253,7 @@ class PoseTrainDataset(Dataset):
         crop ``patch``, augmented (from ``rng``) for training."""
         patch = augment_crop(patch, self.cfg.data.augment, rng) if self.train else to_float(patch)
         t, q = encode_pose(q_lab, r_lab, crop, cam)
-        kp, kp_valid = keypoint_targets(q_lab, r_lab, cam, crop)
+        kp, kp_valid = keypoint_targets(q_lab, r_lab, cam, crop, self.keypoints)
         return {
             "crop_image": torch.from_numpy(np.ascontiguousarray(patch, dtype=np.float32))[None],
             "t": torch.from_numpy(t[0].astype(np.float32)),

@@ -47,6 +47,7 @@ from satpose.training.networks import LossHook, Networks, TrainingDiverged
 from satpose.training.progress import START_EPOCH, LossMeter, Progress, TrainResult
 from satpose.training.run_folder import (
     CKPT_NAME,
+    for_spacecraft,
     history_row,
     log_validation,
     prepare_run_dir,
@@ -87,6 +88,9 @@ class Trainer:
         self.show_progress = progress
         self.loss_hook = loss_hook
         self.source = open_source(self.data, cfg, skip_bad_images=skip_bad_images)
+        # the pose network is built for the data's spacecraft: one heatmap a keypoint
+        self.spacecraft = self.source.spacecraft
+        self.cfg = cfg = for_spacecraft(cfg, self.spacecraft)
         self.prog = Progress()
         self.seconds_before = 0.0  # training seconds of earlier invocations (resumed runs)
         self.writer: Any = None  # TensorBoard SummaryWriter, rank 0 only
@@ -102,7 +106,14 @@ class Trainer:
         networks, resume from ``last.ckpt`` if there is one, write the run records."""
         resuming = False
         if self.info.is_main:
-            resuming = prepare_run_dir(self.out, self.cfg, resume=resume, overwrite=overwrite)
+            resuming = prepare_run_dir(
+                self.out,
+                self.cfg,
+                resume=resume,
+                overwrite=overwrite,
+                spacecraft=self.spacecraft,
+                data=self.data,
+            )
         resuming = broadcast_flag(resuming, self.info)
         barrier(self.info)
         self._build_data()
@@ -165,7 +176,7 @@ class Trainer:
             n = len(record["skipped_images"])
             tqdm.write(f"{self.out}: {n} bad images skipped (dataset.json lists them)")
         images = self.source.sample_images()
-        write_run_records(self.out, self.cfg, record, images, lambda im: im)
+        write_run_records(self.out, self.cfg, record, images, lambda im: im, self.spacecraft)
         purge = self.prog.step if resuming else None
         self.writer = SummaryWriter(str(self.out / "tb"), purge_step=purge)
 

@@ -4,13 +4,15 @@ is ``satpose ship``, :mod:`satpose.cli.ship`):
     satpose ship RUN NAME --data "..." --command "..." [--commands FILE]
         [--metrics M.json] [--detector-from RUN2] [--dest DIR]
 
-copies the run's best networks and records into ``satpose/zoo/NAME/`` (or ``--dest``)
-and writes ``card.json``: how the model was made (data, command, steps, wall time),
-the exact command lines that made it (``commands``, a list: a training script can be
-checked against it, :func:`missing_commands`) and the Table II numbers of
+copies the run's best networks and records (``spacecraft.json`` among them: Tango for a
+run without one) into ``satpose/zoo/NAME/`` (or ``--dest``) and writes ``card.json``:
+the spacecraft (name, keypoint count, identity), how the model was made (data,
+command, steps, wall time), the exact command lines that made it (``commands``, a
+list: a training script can be checked against it, :func:`missing_commands`) and the
+Table II numbers of
 ``--metrics`` (a ``metrics.json`` of ``satpose evaluate``). ``--detector-from`` takes
 the detector, with its config section, from another run (one that trained the
-detector alone, ``optim.pose_every: 0``).
+detector alone, ``optim.pose_every: 0``) of the same spacecraft.
 """
 
 from __future__ import annotations
@@ -22,6 +24,12 @@ from pathlib import Path
 from satpose import zoo
 from satpose.errors import SatposeError
 from satpose.fileio import atomic_write_text, read_json, read_text
+from satpose.spacecraft import (
+    Spacecraft,
+    check_same_spacecraft,
+    read_spacecraft,
+    write_spacecraft,
+)
 from satpose.zoo import CARD
 
 FILES = (
@@ -92,7 +100,10 @@ def ship(
     else:  # each run needs only what it gives
         _check_run(run, ("config.yaml", "pose.safetensors"))
         _check_run(det_run, ("config.yaml", "detector.safetensors"))
+    spacecraft = read_spacecraft(run)
+    check_same_spacecraft(spacecraft, read_spacecraft(det_run), what=f"{det_run}")
     folder.mkdir(parents=True, exist_ok=True)
+    write_spacecraft(folder, spacecraft)
     for f in FILES:
         source = det_run if f == "detector.safetensors" else run
         if (source / f).is_file():
@@ -104,6 +115,7 @@ def ship(
     record["path"] = Path(str(record.get("path", ""))).name
     atomic_write_text(folder / "dataset.json", _json(record))
     full = dict(card)
+    full.setdefault("spacecraft", spacecraft_entry(spacecraft))
     sources = {"training": run} | ({"detector training": det_run} if det_run != run else {})
     for key, source in sources.items():
         line = _training_line(source)
@@ -113,6 +125,15 @@ def ship(
         full["metrics"] = metric_lines(full["metrics"])
     atomic_write_text(folder / CARD, _json(full))
     return folder
+
+
+def spacecraft_entry(spacecraft: Spacecraft) -> dict:
+    """The card's ``spacecraft`` entry: name, keypoint count and identity."""
+    return {
+        "name": spacecraft.name,
+        "keypoints": spacecraft.n_keypoints,
+        "identity": spacecraft.identity,
+    }
 
 
 def _training_line(run: Path) -> str:
