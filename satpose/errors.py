@@ -8,3 +8,10 @@ class SatposeError(Exception):
 
     The message should name the file (if any) and the problem in one line.
     """
+
+
+class SatposeWarning(UserWarning):
+    """A user-facing warning: input that works but is probably not what was meant.
+
+    The CLI prints it as one line ``warning: ...``; the message names the file.
+    """

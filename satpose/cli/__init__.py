@@ -7,10 +7,11 @@ from __future__ import annotations
 import os
 import sys
 import traceback
+import warnings
 
 import typer
 
-from satpose.errors import SatposeError
+from satpose.errors import SatposeError, SatposeWarning
 from satpose.redact import redact
 
 app = typer.Typer(
@@ -68,12 +69,24 @@ def _bad_input(e: BaseException, debug: bool) -> None:
     sys.exit(2)
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """A SatposeWarning as one line ``warning: ...`` on stderr; others as Python shows them."""
+    if issubclass(category, SatposeWarning):
+        typer.secho(f"warning: {redact(str(message))}", err=True, fg="yellow")
+    else:
+        _python_show_warning(message, category, filename, lineno, file, line)
+
+
+_python_show_warning = warnings.showwarning
+
+
 def main() -> None:
     """Entry point: bad input (a SatposeError, a file or value error) ends in one line on
     stderr and exit code 2, never a traceback (set SATPOSE_DEBUG=1 to see one before
     that line; the exit code stays 2); a URL's password is masked in it. Anything
     unexpected exits 1 (with SATPOSE_DEBUG=1: the exception raised as it is)."""
     debug = os.environ.get("SATPOSE_DEBUG", "") not in ("", "0")
+    warnings.showwarning = _show_warning
     try:
         app()
     except KeyboardInterrupt:

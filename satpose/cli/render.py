@@ -12,6 +12,7 @@ from satpose.errors import SatposeError
 
 if TYPE_CHECKING:
     from satpose.render.appearance import Appearance
+    from satpose.render.target import RenderTarget
 
 
 def _pair(text: str, sep: str, what: str, example: str) -> tuple[int, int]:
@@ -97,6 +98,31 @@ _CutFrom = Annotated[
 ]
 _Split = Annotated[str, typer.Option("--split", help="With --cut-from: its split.")]
 _CropSize = Annotated[int, typer.Option("--crop-size", help="Crops: the side in pixels.")]
+_Spacecraft = Annotated[
+    str,
+    typer.Option(
+        "--spacecraft",
+        help="The built-in spacecraft to render: tango (SPEED's) or relay (satpose "
+        "models lists what a model is for).",
+    ),
+]
+_Mesh = Annotated[
+    Path | None,
+    typer.Option(
+        "--mesh",
+        help="Render this mesh file instead (OBJ, GLB / glTF, STL, PLY; metres, body "
+        "frame as given); copied into OUT/spacecraft/.",
+    ),
+]
+_Keypoints = Annotated[
+    Path | None,
+    typer.Option(
+        "--keypoints",
+        help="With --mesh: a JSON list of [x, y, z] body-frame keypoints (or "
+        '{"keypoints": [...], "edges": [[i, j], ...]}); without it 12 are picked on '
+        "the mesh's convex hull.",
+    ),
+]
 
 
 def command(
@@ -119,18 +145,30 @@ def command(
     cut_from: _CutFrom = None,
     split: _Split = "train",
     crop_size: _CropSize = 160,
+    spacecraft: _Spacecraft = "tango",
+    mesh: _Mesh = None,
+    keypoints: _Keypoints = None,
 ) -> None:
-    """Render a synthetic dataset of the Tango-like spacecraft.
+    """Render a synthetic dataset of a spacecraft (the Tango-like one by default).
 
     SPEED layout: train.json + test.json; SPEED+ layout: synthetic/train.json,
     synthetic/validation.json and lightbox/test.json (a shifted domain). Every
     label also holds the mask's box, a mask, the projected keypoints and their
-    visibility, the appearance and the Earth's family. An interrupted run resumes
-    when rerun with the same options.
+    visibility, the appearance and the Earth's family; spacecraft.json names the
+    object. An interrupted run resumes when rerun with the same options.
     """
     w, h = _pair(size, "x", "--size", "1920x1200")
-    if crops or cut_from is not None:
-        _crops(out, crops, cut_from, split, crop_size, (w, h), seed, appearance)
+    if cut_from is not None:  # the object is the source dataset's
+        if mesh is not None or keypoints is not None or spacecraft != "tango":
+            raise SatposeError(
+                f"{cut_from}: --cut-from takes the spacecraft from the dataset's "
+                "spacecraft.json; drop --spacecraft / --mesh / --keypoints"
+            )
+        _crops(out, crops, cut_from, split, crop_size, (w, h), seed, appearance, None)
+        return
+    target = _target(spacecraft, mesh, keypoints)
+    if crops:
+        _crops(out, crops, cut_from, split, crop_size, (w, h), seed, appearance, target)
         return
     from satpose.render import render_dataset
 
@@ -162,6 +200,7 @@ def command(
         progress=progress,
         merge_only=merge,
         appearance=look,
+        target=target,
     )
     from satpose.data.layout import split_paths
 
@@ -172,6 +211,23 @@ def command(
         typer.echo(f"wrote {root}")
     if backgrounds > 0 and not merge:
         _backgrounds(out, backgrounds, layout, (w, h), seed, look, overwrite, progress)
+
+
+def _target(spacecraft: str, mesh: Path | None, keypoints: Path | None) -> RenderTarget:
+    """The object ``--spacecraft`` / ``--mesh`` / ``--keypoints`` name (read before
+    anything is written); says so when the keypoints were picked on the mesh."""
+    from satpose.render.target import load_target
+
+    if mesh is not None and spacecraft != "tango":
+        raise SatposeError(f"{mesh}: give --mesh FILE or --spacecraft NAME, not both")
+    target = load_target(spacecraft, mesh, keypoints)
+    sc = target.spacecraft
+    if "keypoints_from" in sc.extra:
+        typer.echo(
+            f"{mesh}: no --keypoints; picked {sc.n_keypoints} on the mesh "
+            f"({sc.extra['keypoints_from']}), written to spacecraft.json"
+        )
+    return target
 
 
 def _backgrounds(
@@ -209,6 +265,7 @@ def _crops(
     size: tuple[int, int],
     seed: int,
     appearance: str,
+    target: RenderTarget | None,
 ) -> None:
     """``--crops`` / ``--cut-from``: a crop dataset (satpose.data.crops), rendered with
     the appearance; an interrupted run resumes (finished shards are kept)."""
@@ -232,5 +289,14 @@ def _crops(
         from satpose.render.crops import render_shards
 
         look = load_appearance(appearance)  # a bad configuration fails before rendering
-        render_shards(out, seed=seed, n=n, crop=side, size=size, appearance=look, on_shard=shown)
+        render_shards(
+            out,
+            seed=seed,
+            n=n,
+            crop=side,
+            size=size,
+            appearance=look,
+            on_shard=shown,
+            target=target,
+        )
     typer.echo(f"wrote {out}")

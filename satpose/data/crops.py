@@ -132,18 +132,22 @@ def cut_shards(
     :func:`~satpose.geometry.apply_crop` (the same pixels the pipeline's crop sees),
     with the mask's window where the label has a mask. Decoding an image costs far
     less than rendering a crop, and it is how real images (SPEED's) become training
-    crops. Shards already there are kept; the images must all have one size."""
+    crops. Shards already there are kept; the images must all have one size. The
+    keypoints are those of the dataset's spacecraft (its ``spacecraft.json``; Tango
+    without one), which ``out/spacecraft.json`` records."""
     from satpose.data.boxes import label_box_at
     from satpose.data.images import read_gray
     from satpose.data.layout import Dataset
     from satpose.geometry import apply_crop, crop_window, project_points
-    from satpose.tango import KEYPOINTS
+    from satpose.spacecraft import read_spacecraft
 
+    keypoints = read_spacecraft(data).keypoints
     ds = Dataset.open(data)
     sp = ds.split(split)
     labels = [lb for lb in sp.labels[:limit] if lb.has_pose]
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    _record_source(Path(data), out)
     written, size, cam = [], None, None
     for s0 in range(0, len(labels), shard):
         path = out / SHARD.format(seed=seed, start=s0)
@@ -154,7 +158,7 @@ def cut_shards(
         rec = {
             "images": np.zeros((m, crop, crop), np.uint8),
             "masks": np.zeros((m, crop, crop), np.uint8),
-            "kp": np.zeros((m, len(KEYPOINTS), 2), np.float32),
+            "kp": np.zeros((m, len(keypoints), 2), np.float32),
             "q": np.stack([lb.q for lb in part]),
             "r": np.stack([lb.r for lb in part]),
             "crop": np.zeros((m, 4)),
@@ -174,13 +178,27 @@ def cut_shards(
             mask_path = sp.mask_path(lb)
             if mask_path is not None and Path(mask_path).is_file():
                 rec["masks"][j] = apply_crop(read_gray(mask_path), cw)
-            rec["kp"][j] = cw.to_crop(project_points(KEYPOINTS, lb.q, lb.r, cam))
+            rec["kp"][j] = cw.to_crop(project_points(keypoints, lb.q, lb.r, cam))
             rec["crop"][j] = [cw.x0, cw.y0, cw.width, cw.height]
         write_shard(path, rec, cam, size)
         written.append(path)
         if on_shard is not None:
             on_shard(path)
     return written
+
+
+def _record_source(data: Path, out: Path) -> None:
+    """``out/spacecraft.json``: the source dataset's spacecraft; SatposeError when
+    ``out`` already holds crops of another one."""
+    from satpose.spacecraft import SPACECRAFT_FILE, read_spacecraft, write_spacecraft
+
+    sc = read_spacecraft(data)
+    if (out / SPACECRAFT_FILE).is_file() and read_spacecraft(out).identity != sc.identity:
+        raise SatposeError(
+            f"{out / SPACECRAFT_FILE}: crops of {read_spacecraft(out).name!r}, but {data} "
+            f"shows {sc.name!r}; use another folder"
+        )
+    write_spacecraft(out, sc)
 
 
 __all__ = [

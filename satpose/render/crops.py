@@ -18,6 +18,7 @@ import numpy as np
 
 from satpose.data.crops import SHARD, write_shard
 from satpose.render.appearance import Appearance
+from satpose.render.target import RenderTarget
 
 
 def render_shards(
@@ -33,27 +34,37 @@ def render_shards(
     jitter: tuple[float, float] = (0.1, 0.15),
     appearance: str | Path | Appearance = "speed",
     on_shard: Callable[[Path], None] | None = None,
+    target: RenderTarget | None = None,
 ) -> list[Path]:
-    """Render crops ``start .. start + n`` of ``seed`` (images of ``size``, the look of
-    ``appearance``: :mod:`satpose.render.appearance`) into shards under ``out`` (those
-    already there are kept); returns the shards written, calling ``on_shard(path)`` as
-    each is written. Crop ``j`` is decided by ``default_rng([seed, j])`` alone: pose,
-    scene, window."""
+    """Render crops ``start .. start + n`` of ``seed`` of ``target`` (default Tango;
+    images of ``size``, the look of ``appearance``: :mod:`satpose.render.appearance`)
+    into shards under ``out`` (those already there are kept, if of the same object:
+    ``out/spacecraft.json`` records it); returns the shards written, calling
+    ``on_shard(path)`` as each is written. Crop ``j`` is decided by
+    ``default_rng([seed, j])`` alone: pose, scene, window."""
     from satpose.geometry import Camera, CropTransform, apply_crop, crop_window, project_points
     from satpose.render.appearance import draw_scene, load_appearance
     from satpose.render.camera_effects import apply_camera_effects
-    from satpose.render.renderer import Renderer
     from satpose.render.scene import sample_pose
-    from satpose.tango import KEYPOINTS
+    from satpose.render.target import (
+        builtin_target,
+        check_folder_target,
+        make_renderer,
+        record_target,
+    )
 
     look = load_appearance(appearance)
+    target = builtin_target("tango") if target is None else target
+    sc = target.spacecraft
+    out = Path(out)
+    check_folder_target(out, target)
     w, h = size
     cam = Camera.speed().scaled(w, h)
     side = 1024  # the largest window rendered (larger ones are rendered at this side)
-    ren = Renderer(Camera(cam.fx, cam.fy, side / 2, side / 2, side, side))
+    ren = make_renderer(target, Camera(cam.fx, cam.fy, side / 2, side / 2, side, side))
     verts = ren.mesh.vertices
-    out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    record_target(out, target)
     written = []
     for s0 in range(start, start + n, shard):
         path = out / SHARD.format(seed=seed, start=s0)
@@ -63,7 +74,7 @@ def render_shards(
         rec = {
             "images": np.zeros((m, crop, crop), np.uint8),
             "masks": np.zeros((m, crop, crop), np.uint8),
-            "kp": np.zeros((m, len(KEYPOINTS), 2), np.float32),
+            "kp": np.zeros((m, sc.n_keypoints, 2), np.float32),
             "q": np.zeros((m, 4)),
             "r": np.zeros((m, 3)),
             "crop": np.zeros((m, 4)),
@@ -71,7 +82,7 @@ def render_shards(
         }
         for j in range(m):
             rng = np.random.default_rng([seed, s0 + j])
-            q, r = sample_pose(rng, cam)
+            q, r = sample_pose(rng, cam, sc)
             scene = draw_scene(rng, cam, look)
             uv = project_points(verts, q, r, cam)
             uv = uv[np.isfinite(uv).all(1)]
@@ -90,7 +101,7 @@ def render_shards(
             local = CropTransform(cw.x0 - x0, cw.y0 - y0, cw.width, cw.height, crop, crop)
             rec["images"][j] = apply_crop(img, local)
             rec["masks"][j] = apply_crop(mask, local)
-            rec["kp"][j] = cw.to_crop(project_points(KEYPOINTS, q, r, cam))
+            rec["kp"][j] = cw.to_crop(project_points(sc.keypoints, q, r, cam))
             rec["q"][j], rec["r"][j] = q, r
             rec["crop"][j] = [cw.x0, cw.y0, cw.width, cw.height]
             rec["earth"][j] = scene.earth is not None

@@ -43,7 +43,7 @@ from satpose.render.folder_state import (
     remove_stale_temporaries,
 )
 from satpose.render.scene import LIGHTBOX, SYNTHETIC, Look, image_rng, sample_pose
-from satpose.tango import KEYPOINTS
+from satpose.render.target import RenderTarget, builtin_target, make_renderer, record_target
 
 #: 2: the faster renderer (texture noise, windowed camera effects, table-drawn
 #: sensor noise, 1-bit mask PNGs) draws other pixels than version 1 for a seed.
@@ -65,7 +65,8 @@ class Job:
 
 @dataclass(frozen=True)
 class Plan:
-    """What a dataset holds: its layout, camera, seed and every split's jobs."""
+    """What a dataset holds: its layout, camera, seed, every split's jobs and the
+    spacecraft (its record and mesh travel to the worker processes with the plan)."""
 
     root: Path
     layout: Literal["speed", "speedplus"]
@@ -73,6 +74,11 @@ class Plan:
     seed: int
     splits: dict[str, list[Job]]
     appearance: Appearance = SPEED  # the look of the synthetic splits (not the lightbox)
+    target: RenderTarget | None = None  # None: Tango
+
+    @property
+    def spacecraft_target(self) -> RenderTarget:
+        return builtin_target("tango") if self.target is None else self.target
 
     def jobs(self) -> list[Job]:
         return [j for js in self.splits.values() for j in js]
@@ -106,11 +112,13 @@ def make_plan(
     seed: int,
     poses: Path | None,
     appearance: str | Path | Appearance = "speed",
+    target: RenderTarget | None = None,
 ) -> Plan:
-    """The jobs of a dataset. With ``poses``, the training split renders exactly
-    those poses under their own filenames (``n_train`` is ignored). ``appearance``
-    (a name or a YAML file, see :mod:`satpose.render.appearance`) is read first, so
-    a bad one fails before anything is written."""
+    """The jobs of a dataset of ``target`` (default Tango). With ``poses``, the
+    training split renders exactly those poses under their own filenames (``n_train``
+    is ignored). ``appearance`` (a name or a YAML file, see
+    :mod:`satpose.render.appearance`) is read first, so a bad one fails before anything
+    is written."""
     look_of = load_appearance(appearance)
     if layout not in ("speed", "speedplus"):
         raise SatposeError(f"unknown layout {layout!r} (expected 'speed' or 'speedplus')")
@@ -152,7 +160,8 @@ def make_plan(
             "synthetic/validation": jobs("synthetic/validation", val_names, SYNTHETIC),
             "lightbox/test": jobs("lightbox/test", _names(n_test), LIGHTBOX),
         }
-    return Plan(Path(root), layout, camera, int(seed), splits, look_of)  # type: ignore[arg-type]
+    target = builtin_target("tango") if target is None else target
+    return Plan(Path(root), layout, camera, int(seed), splits, look_of, target)  # type: ignore[arg-type]
 
 
 def _manifest(plan: Plan, poses: Path | None) -> dict:
@@ -167,6 +176,9 @@ def _manifest(plan: Plan, poses: Path | None) -> dict:
     }
     if plan.appearance != SPEED:  # a speed render's manifest is the one it always was
         out["appearance"] = plan.appearance.to_dict()
+    sc = plan.spacecraft_target
+    if not sc.is_tango:  # nor a Tango render's
+        out["spacecraft"] = {"name": sc.spacecraft.name, "identity": sc.spacecraft.identity}
     return out
 
 
@@ -203,8 +215,9 @@ def _render_job(renderer, plan: Plan, job: Job) -> Label:
     from satpose.render.scene import LOOKS
 
     camera = plan.camera
+    sc = plan.spacecraft_target.spacecraft
     rng = image_rng(plan.seed, job.split, job.index)
-    q, r = sample_pose(rng, camera)
+    q, r = sample_pose(rng, camera, sc)
     if job.q is not None:
         q, r = np.asarray(job.q), np.asarray(job.r)
     scene = draw_scene(rng, camera, plan.appearance, LOOKS[job.look])
@@ -221,8 +234,8 @@ def _render_job(renderer, plan: Plan, job: Job) -> Label:
     atomic_write_bytes(paths.image_dir / job.filename, jpg.tobytes())
     atomic_write_bytes(mask_file, mask_png(layers))  # 1-bit: decodes to 0 / 255
 
-    uv = project_points(KEYPOINTS, q, r, camera)
-    visible = keypoint_visibility(layers, q, r, camera)
+    uv = project_points(sc.keypoints, q, r, camera)
+    visible = keypoint_visibility(layers, q, r, camera, sc.keypoints, 0.03 * sc.distance_scale)
     box = _mask_box(layers)  # None when the spacecraft is wholly out of frame
     label = Label(
         job.filename,
@@ -255,13 +268,11 @@ def _worker_init(plan: Plan, threads: int) -> None:
 
     import cv2
 
-    from satpose.render.renderer import Renderer
-
     # read when the context is made; 0: rasterise in this thread, with no hand-off
     os.environ.setdefault("LP_NUM_THREADS", str(threads if threads > 1 else 0))
     cv2.setNumThreads(threads if threads > 1 else 0)  # 0: OpenCV runs sequentially
     _WORKER["plan"] = plan
-    _WORKER["renderer"] = Renderer(plan.camera)
+    _WORKER["renderer"] = make_renderer(plan.target, plan.camera)
 
 
 def _worker_run(job: Job) -> str:
@@ -322,8 +333,10 @@ def render_dataset(
     progress: bool = True,
     merge_only: bool = False,
     appearance: str | Path | Appearance = "speed",
+    target: RenderTarget | None = None,
 ) -> Path:
-    """Render a synthetic dataset into ``out`` and return ``out``.
+    """Render a synthetic dataset of ``target`` (default Tango) into ``out`` and return
+    ``out``.
 
     SPEED layout: ``train.json`` (``n_train``) and ``test.json`` (``n_test``, with
     poses). SPEED+ layout: ``synthetic/train.json`` (``n_train``),
@@ -333,7 +346,8 @@ def render_dataset(
     (1-based) of n disjoint parts; the label files appear when the last part is
     done (or with ``merge_only=True`` once all are). A rerun resumes.
     ``appearance``: how the synthetic splits look (``speed``, ``random``,
-    ``heldout`` or a YAML file; :mod:`satpose.render.appearance`).
+    ``heldout`` or a YAML file; :mod:`satpose.render.appearance`). ``spacecraft.json``
+    records the object (and ``spacecraft/`` holds a copy of its mesh file).
     """
     out = Path(out)
     plan = make_plan(
@@ -346,6 +360,7 @@ def render_dataset(
         seed=seed,
         poses=poses,
         appearance=appearance,
+        target=target,
     )
     manifest = _manifest(plan, poses)
     if merge_only:
@@ -357,6 +372,7 @@ def render_dataset(
         merge(plan, strict=True)
         return out
     prepare(out, manifest, overwrite)
+    record_target(out, plan.spacecraft_target)
     atomic_write_text(out / CAMERA_FILE, json.dumps(plan.camera.to_json_dict(), indent=1) + "\n")
 
     remove_stale_temporaries(plan.root, plan.layout, list(plan.splits))
@@ -367,9 +383,7 @@ def render_dataset(
         bar = tqdm(total=len(todo), desc="render", unit="img", disable=not progress)
         workers = max(1, min(int(workers), len(todo)))
         if workers == 1:
-            from satpose.render.renderer import Renderer
-
-            renderer = Renderer(plan.camera)
+            renderer = make_renderer(plan.target, plan.camera)
             try:
                 for job in todo:
                     _render_job(renderer, plan, job)

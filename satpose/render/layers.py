@@ -157,25 +157,32 @@ def mask_png(layers: RenderLayers) -> bytes:
 
 
 def keypoint_visibility(
-    layers: RenderLayers, q: np.ndarray, r: np.ndarray, camera: Camera
+    layers: RenderLayers,
+    q: np.ndarray,
+    r: np.ndarray,
+    camera: Camera,
+    keypoints: np.ndarray | None = None,
+    slack: float = 0.03,
 ) -> np.ndarray:
-    """(11,) bools: keypoint in the image and not hidden by the spacecraft itself.
+    """(K,) bools: each of ``keypoints`` (default Tango's 11) in the image and not
+    hidden by the spacecraft itself.
 
     A keypoint is hidden when every rendered surface in its 3x3 pixel neighbourhood
-    is clearly nearer the camera than the keypoint (by 3 cm plus three pixel
-    footprints); the neighbourhood keeps corners on the silhouette visible.
+    is clearly nearer the camera than the keypoint (by ``slack``, 3 cm for Tango, plus
+    three pixel footprints); the neighbourhood keeps corners on the silhouette visible.
     """
-    from satpose.tango import KEYPOINTS
+    if keypoints is None:
+        from satpose.tango import KEYPOINTS as keypoints
 
-    p = transform_points(KEYPOINTS, q, r)
+    p = transform_points(keypoints, q, r)
     uv, _ = project_camera_points(p, camera)
     w, h = layers.size
-    out = np.zeros(len(KEYPOINTS), dtype=bool)
+    out = np.zeros(len(keypoints), dtype=bool)
     for k, ((u, v), z) in enumerate(zip(uv, p[:, 2], strict=True)):
         if not (np.isfinite(u) and -0.5 <= u < w - 0.5 and -0.5 <= v < h - 0.5 and z > 0):
             continue
         out[k] = _farthest_around(layers, int(round(u)), int(round(v))) >= z - (
-            0.03 + 3.0 * z / camera.fx
+            slack + 3.0 * z / camera.fx
         )
     return out
 

@@ -39,13 +39,16 @@ class Mesh:
 
     ``anchors`` (T*3, 3) is, for a rod vertex, the point on the rod's axis it was
     built around (the renderer widens rods thinner than a pixel about it), and the
-    vertex itself elsewhere.
+    vertex itself elsewhere. ``closed``: a closed surface with outward normals, whose
+    back faces never show (the renderer culls them); any other mesh is drawn
+    double-sided.
     """
 
     vertices: np.ndarray
     normals: np.ndarray
     materials: np.ndarray
     anchors: np.ndarray | None = None
+    closed: bool = False
 
     @property
     def n_triangles(self) -> int:
@@ -61,7 +64,7 @@ class Mesh:
         v[flip, 1], v[flip, 2] = v[flip, 2].copy(), v[flip, 1].copy()
         a[flip, 1], a[flip, 2] = a[flip, 2].copy(), a[flip, 1].copy()
         anchors = None if self.anchors is None else a.reshape(-1, 3)
-        return Mesh(v.reshape(-1, 3), self.normals, self.materials, anchors)
+        return Mesh(v.reshape(-1, 3), self.normals, self.materials, anchors, self.closed)
 
     def interleaved(self) -> np.ndarray:
         """(T*3, 10) float32 rows ``x y z nx ny nz material ax ay az`` for a vertex buffer."""
@@ -72,7 +75,7 @@ class Mesh:
         )
 
 
-def _quad(a, b, c, d, material: int, outward: np.ndarray | None = None):
+def quad(a, b, c, d, material: int, outward: np.ndarray | None = None):
     """Two triangles of the planar quad a-b-c-d with a flat normal (pointing
     away from ``outward``'s opposite, i.e. along ``outward`` when given)."""
     a, b, c, d = (np.asarray(p, dtype=np.float64) for p in (a, b, c, d))
@@ -84,7 +87,7 @@ def _quad(a, b, c, d, material: int, outward: np.ndarray | None = None):
     return verts, np.tile(n, (6, 1)), np.full(6, material), verts
 
 
-def _box_faces(corners: np.ndarray, material: int):
+def box_faces(corners: np.ndarray, material: int):
     """The 6 faces of a hexahedron given its corners as [top 0..3, bottom 4..7]
     (the same winding on both faces), normals pointing away from its centre."""
     centre = corners.mean(axis=0)
@@ -93,12 +96,12 @@ def _box_faces(corners: np.ndarray, material: int):
     ]
     parts = []
     for f in faces:
-        quad = corners[list(f)]
-        parts.append(_quad(*quad, material, outward=quad.mean(axis=0) - centre))
+        face = corners[list(f)]
+        parts.append(quad(*face, material, outward=face.mean(axis=0) - centre))
     return parts
 
 
-def _rod(base: np.ndarray, tip: np.ndarray, radius: float, sides: int, material: int):
+def rod(base: np.ndarray, tip: np.ndarray, radius: float, sides: int, material: int):
     """A capped prism from ``base`` to ``tip`` (the tip cap's centre is ``tip``)."""
     axis = tip - base
     axis_n = axis / np.linalg.norm(axis)
@@ -113,7 +116,7 @@ def _rod(base: np.ndarray, tip: np.ndarray, radius: float, sides: int, material:
         j = (i + 1) % sides
         p0, p1 = base + ring[i], base + ring[j]
         q0, q1 = tip + ring[i], tip + ring[j]
-        verts, normals, mats, _ = _quad(p0, p1, q1, q0, material, outward=ring[i] + ring[j])
+        verts, normals, mats, _ = quad(p0, p1, q1, q0, material, outward=ring[i] + ring[j])
         # the quad's vertices are p0 p1 q1 p0 q1 q0: anchored on base, base, tip, ...
         parts.append((verts, normals, mats, np.array([base, base, tip, base, tip, tip])))
     for centre, out in ((tip, axis_n), (base, -axis_n)):
@@ -135,7 +138,7 @@ def _rod(base: np.ndarray, tip: np.ndarray, radius: float, sides: int, material:
 def tango_mesh() -> Mesh:
     """The Tango-like model: frustum body (MLI foil), top solar panel, three rods."""
     kp = np.asarray(KEYPOINTS, dtype=np.float64)
-    parts = _box_faces(kp[:8], MLI)
+    parts = box_faces(kp[:8], MLI)
 
     top = kp[:4].copy()
     centre_xy = top[:, :2].mean(axis=0)
@@ -144,19 +147,36 @@ def tango_mesh() -> Mesh:
         1 - PANEL_INSET / np.abs(top[:, :2] - centre_xy)
     )
     panel_top = inset + [0.0, 0.0, PANEL_THICKNESS]
-    panel = _box_faces(np.concatenate([panel_top, inset]), SOLAR)
+    panel = box_faces(np.concatenate([panel_top, inset]), SOLAR)
     # Only the panel's top face is cells; its thin edges are structure.
     parts.append(panel[0])
     parts += [(v, n, np.full_like(m, STRUCTURE), a) for v, n, m, a in panel[2:]]
 
     for base, tip in zip(ANTENNA_BASES, kp[8:], strict=True):
-        parts += _rod(base, tip, ROD_RADIUS, ROD_SIDES, ROD)
+        parts += rod(base, tip, ROD_RADIUS, ROD_SIDES, ROD)
 
+    return assemble(parts, closed=True)
+
+
+def assemble(parts: list, *, closed: bool = False) -> Mesh:
+    """One :class:`Mesh` from ``(vertices, normals, materials, anchors)`` parts (as
+    :func:`quad`, :func:`box_faces` and :func:`rod` make them)."""
     verts = np.concatenate([p[0] for p in parts])
     normals = np.concatenate([p[1] for p in parts])
     mats = np.concatenate([p[2] for p in parts]).astype(np.int32)
     anchors = np.concatenate([p[3] for p in parts])
-    return Mesh(verts, normals, mats, anchors)
+    return Mesh(verts, normals, mats, anchors, closed)
 
 
-__all__ = ["MLI", "ROD", "SOLAR", "STRUCTURE", "Mesh", "tango_mesh"]
+__all__ = [
+    "MLI",
+    "ROD",
+    "SOLAR",
+    "STRUCTURE",
+    "Mesh",
+    "assemble",
+    "box_faces",
+    "quad",
+    "rod",
+    "tango_mesh",
+]

@@ -51,23 +51,40 @@ def _sun_frame(sun: np.ndarray) -> np.ndarray:
     return np.stack([x, y, s])
 
 
-class Renderer:
-    """Renders the Tango-like model through ``camera`` (scaled to ``size`` if given).
+#: Tango's shadow volume: its centre (body frame) and radius.
+TANGO_CENTRE = (0.0, 0.0, 0.16)
+#: Meshes with more distinct vertices are framed by their convex hull's vertices.
+HULL_POINTS = 2000
 
+
+class Renderer:
+    """Renders a spacecraft's ``mesh`` (default: the Tango-like model) through
+    ``camera`` (scaled to ``size`` if given).
+
+    ``centre`` (body frame, m) and ``bounding_radius`` (about ``centre``) bound the mesh
+    for its shadow map; for a given mesh they default to its bounding box's centre and
+    the radius about it, and the depth range scales with that radius. A mesh that is
+    not ``closed`` is drawn double-sided (no back-face culling).
     One renderer holds one OpenGL context; make one per process (worker).
     ``render(q, r, scene)`` gives the final 8-bit image and mask; ``layers`` gives
     the linear layers before the camera effects.
     """
 
     def __init__(
-        self, camera: Camera, size: tuple[int, int] | None = None, *, mesh: Mesh | None = None
+        self,
+        camera: Camera,
+        size: tuple[int, int] | None = None,
+        *,
+        mesh: Mesh | None = None,
+        bounding_radius: float | None = None,
+        centre: np.ndarray | None = None,
     ):
         import moderngl
 
         if size is not None and tuple(size) != camera.size:
             camera = camera.scaled(*size)
         self.camera = camera
-        self.mesh = mesh or tango_mesh()
+        self._set_mesh(mesh, bounding_radius, centre)
         try:
             self.ctx = moderngl.create_standalone_context(backend="egl")
         except Exception as e:  # moderngl raises plain Exception when EGL is missing
@@ -89,7 +106,29 @@ class Renderer:
         self._sky_maps = (
             None if self._maps is None else distortion.low_maps(self._maps, self._sky_scale)
         )
-        self._points = np.unique(self.mesh.vertices, axis=0)
+
+    def _set_mesh(self, mesh: Mesh | None, radius: float | None, centre) -> None:
+        """The mesh, its shadow volume, depth range and the points that frame it."""
+        if mesh is None:
+            self.mesh = tango_mesh()
+            c = np.array(TANGO_CENTRE if centre is None else centre, dtype=np.float64)
+            radius = BOUNDING_RADIUS if radius is None else radius
+        else:
+            self.mesh = mesh
+            lo, hi = mesh.vertices.min(axis=0), mesh.vertices.max(axis=0)
+            c = (lo + hi) / 2 if centre is None else np.asarray(centre, dtype=np.float64)
+            if radius is None:
+                radius = float(np.linalg.norm(mesh.vertices - c, axis=1).max())
+        self.centre, self.radius = c, float(radius)
+        # the depth range of Tango's renders, scaled to another object's size
+        scale = 1.0 if mesh is None else self.radius / BOUNDING_RADIUS
+        self._near, self._far = NEAR * scale, FAR * scale
+        points = np.unique(self.mesh.vertices, axis=0)
+        if len(points) > HULL_POINTS:  # the image box of a body is its hull's
+            from scipy.spatial import ConvexHull
+
+            points = points[ConvexHull(points).vertices]
+        self._points = points
 
     # -- set-up -------------------------------------------------------------------------
     def _setup_programs(self) -> None:
@@ -123,7 +162,8 @@ class Renderer:
         p = self._prog
         p["shadow_map"].value, p["crinkle_map"].value = 0, 1
         p["min_rod_px"].value = MIN_ROD_PX
-        p["depth_ab"].value = ((FAR + NEAR) / (FAR - NEAR), -2.0 * FAR * NEAR / (FAR - NEAR))
+        near, far = self._near, self._far
+        p["depth_ab"].value = ((far + near) / (far - near), -2.0 * far * near / (far - near))
         self._earth_prog["bank_a"].value, self._earth_prog["bank_b"].value = 2, 3
         self._resolve_prog["samples"].value = 4
 
@@ -195,7 +235,7 @@ class Renderer:
         multisampling); None when out of view."""
         cam = self._pinhole
         p = self._points @ R.T + t
-        if np.any(p[:, 2] <= NEAR):
+        if np.any(p[:, 2] <= self._near):
             return (0, 0, cam.width, cam.height)
         u = cam.fx * p[:, 0] / p[:, 2] + cam.cx
         v = cam.fy * p[:, 1] / p[:, 2] + cam.cy
@@ -208,8 +248,8 @@ class Renderer:
     def _shadow_size(self, R: np.ndarray, t: np.ndarray) -> int:
         """Shadow map side (a power of two) giving about SHADOW_TEXELS_PER_PIXEL
         texels per image pixel across the spacecraft at its nearest point."""
-        z = max(float((self._points @ R.T + t)[:, 2].min()), NEAR)
-        need = SHADOW_TEXELS_PER_PIXEL * 2.0 * 1.05 * BOUNDING_RADIUS * self._pinhole.fx / z
+        z = max(float((self._points @ R.T + t)[:, 2].min()), self._near)
+        need = SHADOW_TEXELS_PER_PIXEL * 2.0 * 1.05 * self.radius * self._pinhole.fx / z
         return int(min(max(2 ** int(np.ceil(np.log2(max(need, 1.0)))), MIN_SHADOW), SHADOW_SIZE))
 
     # -- rendering ----------------------------------------------------------------------
@@ -262,13 +302,13 @@ class Renderer:
         """Pose, light and material uniforms; returns the shadow map's side."""
         look = scene.look
         L = _sun_frame(sun)
-        centre = R @ np.array([0.0, 0.0, 0.16]) + t
+        centre = R @ self.centre + t
         for prog in (self._prog, self._shadow_prog):
             _write_mat3(prog["R"], R)
             prog["t"].value = tuple(t)
             _write_mat3(prog["L"], L)
             prog["centre"].value = tuple(centre)
-            prog["extent"].value = 1.05 * BOUNDING_RADIUS
+            prog["extent"].value = 1.05 * self.radius
         cam, (x0, y0, x1, y1) = self._pinhole, window
         size = self._shadow_size(R, t)
         p = self._prog
@@ -314,7 +354,8 @@ class Renderer:
         msaa.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
         msaa.viewport = (0, 0, cw, ch)
         msaa.use()
-        ctx.enable(moderngl.CULL_FACE)  # closed, outward-wound mesh: back faces never show
+        if self.mesh.closed:  # closed, outward-wound mesh: back faces never show
+            ctx.enable(moderngl.CULL_FACE)
         ctx.front_face = "cw"  # image rows run down the framebuffer: windings mirror
         self._vao.render(moderngl.TRIANGLES)
         ctx.disable(moderngl.CULL_FACE)

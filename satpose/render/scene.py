@@ -17,6 +17,7 @@ from satpose.geometry import Camera, random_quaternions
 
 if TYPE_CHECKING:
     from satpose.render.earth_look import EarthLook
+    from satpose.spacecraft import Spacecraft
 
 EARTH_RADIUS_KM = 6371.0
 #: Distance to the spacecraft (m): SPEED's 12,000 training labels span 3.0-40.25 m,
@@ -167,25 +168,33 @@ def sample_distance(rng: np.random.Generator) -> float:
             return d
 
 
-def sample_pose(rng: np.random.Generator, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
-    """A SPEED-like pose ``(q, r)``: attitude uniform on SO(3), distance log-normal
-    (median 10 m, 3-40 m), body centre at a random pixel that keeps the spacecraft
-    in frame, except for a few images where it is truncated by the edge."""
+def sample_pose(
+    rng: np.random.Generator, camera: Camera, spacecraft: Spacecraft | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """A SPEED-like pose ``(q, r)`` of ``spacecraft`` (default Tango): attitude uniform
+    on SO(3), distance log-normal (Tango: median 10 m, 3-40 m; another object's
+    distances times its ``distance_scale``, so it fills the image alike), its centre at
+    a random pixel that keeps its span in frame, except for a few images where it is
+    truncated by the edge."""
     from satpose.geometry import backproject, matrix_from_quat
 
+    span, body_centre, scale = SPAN_RADIUS, BODY_CENTRE, 1.0
+    if spacecraft is not None:
+        span, body_centre = float(spacecraft.span), spacecraft.centre
+        scale = spacecraft.distance_scale
     q = random_quaternions(1, rng)[0]
-    dist = sample_distance(rng)
+    dist = sample_distance(rng) * scale
     w, h = camera.width, camera.height
     # Keep the spacecraft's bounding circle in frame, except for a few images whose
     # centre may come within 0.3 of that radius of the edge (truncated).
-    radius_px = np.array([camera.fx, camera.fy]) * SPAN_RADIUS / dist
+    radius_px = np.array([camera.fx, camera.fy]) * span / dist
     keep = 0.3 if rng.random() < TRUNCATED_SHARE else 1.0
     mx, my = np.minimum(keep * radius_px, [w / 2 - 1, h / 2 - 1])
     u = rng.uniform(mx, w - 1 - mx)
     v = rng.uniform(my, h - 1 - my)
     ray = backproject(np.array([u, v]), np.array(1.0), camera)
     centre_cam = _unit(ray) * dist
-    r = centre_cam - matrix_from_quat(q) @ BODY_CENTRE
+    r = centre_cam - matrix_from_quat(q) @ body_centre
     return q, r
 
 

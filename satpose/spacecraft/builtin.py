@@ -40,11 +40,33 @@ def _tango() -> Spacecraft:
     )
 
 
+def _relay() -> Spacecraft:
+    from satpose.render.relay_mesh import RELAY_EDGES, relay_keypoints
+
+    # centre, span and extent by the rule of satpose.spacecraft.mesh_file, applied to
+    # relay_mesh() (tests check they agree); the radius holds every vertex
+    return Spacecraft(
+        name="relay",
+        keypoints=relay_keypoints(),
+        centre=np.array([0.0, 1.05, 0.5]),
+        span=1.55,
+        bounding_radius=2.66,
+        edges=RELAY_EDGES,
+        mesh="builtin:relay",
+        extent=(1.0, 3.007, 1.706),
+    )
+
+
 BUILTIN: dict[str, BuiltinEntry] = {
     "tango": BuiltinEntry(
         _tango,
         "satpose.render.mesh:tango_mesh",
         "PRISMA's Tango from SLAB's 11 keypoints (the SPEED / SPEED+ target)",
+    ),
+    "relay": BuiltinEntry(
+        _relay,
+        "satpose.render.relay_mesh:relay_mesh",
+        "a relay satellite: hexagonal bus, one solar wing on a boom, a dish (16 keypoints)",
     ),
 }
 
@@ -64,4 +86,13 @@ def builtin(name: str) -> Spacecraft:
     return entry.record()
 
 
-__all__ = ["BUILTIN", "BuiltinEntry", "builtin", "builtin_names"]
+def builtin_mesh(name: str):
+    """The render mesh (:class:`satpose.render.mesh.Mesh`) of built-in ``name``."""
+    import importlib
+
+    builtin(name)  # an unknown name: SatposeError naming the choices
+    module, function = BUILTIN[name].mesh.split(":")
+    return getattr(importlib.import_module(module), function)()
+
+
+__all__ = ["BUILTIN", "BuiltinEntry", "builtin", "builtin_mesh", "builtin_names"]
