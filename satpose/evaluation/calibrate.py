@@ -39,10 +39,10 @@ def _evidence(loaded, data: Path, split: str | None, batch_size: int, progress: 
     from satpose.inference.confidence import features
     from satpose.inference.pipeline import camera_for
     from satpose.metrics import rotation_error_deg
-    from satpose.spacecraft import check_same_spacecraft
+    from satpose.spacecraft import check_same_spacecraft, read_spacecraft
 
     ds = Dataset.open(data)
-    spacecraft = loaded.pipeline.settings.spacecraft
+    spacecraft = read_spacecraft(loaded.source.folder)
     check_same_spacecraft(spacecraft, ds.spacecraft, what=str(data))
     sp = ds.split(choose_split(ds, split, None))
     labels = [lb for lb in sp.labels if lb.has_pose]

@@ -23,6 +23,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from satpose.errors import SatposeError
 from satpose.geometry import Camera, CropTransform
 from satpose.geometry.pnp import solve_pnp
 from satpose.tango import KEYPOINTS
@@ -144,7 +145,10 @@ def decode_outputs(
     if "heatmaps" in outputs:
         uv, conf = heatmap_keypoints(outputs["heatmaps"], crops)
         if uv.shape[1] != len(body):
-            raise ValueError(f"{uv.shape[1]} keypoint heatmaps for {len(body)} body keypoints")
+            raise SatposeError(
+                f"the pose network gives {uv.shape[1]} keypoint heatmaps, the spacecraft has "
+                f"{len(body)} keypoints (its spacecraft.json is not the model's)"
+            )
         prior = poses.get("transformer")
         q_k, r_k = np.full((n, 4), np.nan), np.full((n, 3), np.nan)
         q_f, r_f = q_k.copy(), r_k.copy()

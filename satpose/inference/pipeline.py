@@ -338,7 +338,8 @@ class Pipeline:
             return out
         from satpose.inference.confidence import features
 
-        p = cal.p_wrong(features(out, cams, self.settings.spacecraft))
+        spacecraft = getattr(self.settings, "spacecraft", None)  # None: Tango
+        p = cal.p_wrong(features(out, cams, spacecraft))
         flagged = out["flagged"] | (p >= cal.threshold)
         return out | {"p_wrong": p, "confidence": 1.0 - p, "flagged": flagged}
 
