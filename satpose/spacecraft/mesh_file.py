@@ -231,12 +231,22 @@ def load_mesh_spacecraft(
     return sc, mesh
 
 
+def surface_distance(surface: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
+    """(K,) distance of each point to the nearest triangle (trimesh's exact point-triangle
+    query; its proximity module would need rtree)."""
+    from trimesh.triangles import closest_point
+
+    tris = surface.triangles
+    out = np.empty(len(points))
+    for k, p in enumerate(np.asarray(points, dtype=np.float64)):
+        near = closest_point(tris, np.broadcast_to(p, (len(tris), 3)))
+        out[k] = np.linalg.norm(near - p, axis=1).min()
+    return out
+
+
 def _check_on_surface(surface: trimesh.Trimesh, kp: np.ndarray, span: float, path: Path) -> None:
     """SatposeWarning for each keypoint farther than FAR_FROM_SURFACE * span from it."""
-    from trimesh.proximity import closest_point
-
-    _, dist, _ = closest_point(surface, kp)
-    for k, d in enumerate(dist):
+    for k, d in enumerate(surface_distance(surface, kp)):
         if d > FAR_FROM_SURFACE * span:
             warnings.warn(
                 f"{path}: keypoint {k} lies {d:.3f} m from the mesh surface "
@@ -254,4 +264,5 @@ __all__ = [
     "outline_span",
     "read_keypoints",
     "spread_points",
+    "surface_distance",
 ]
