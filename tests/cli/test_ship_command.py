@@ -139,3 +139,35 @@ def test_the_former_module_command_points_to_satpose_ship():
         capture_output=True, text=True, timeout=60,
     )  # fmt: skip
     assert res.returncode == 1 and "satpose ship" in res.stderr
+
+
+def test_the_shipped_model_carries_its_spacecraft(tmp_path, monkeypatch, capsys):
+    import numpy as np
+
+    from satpose.spacecraft import Spacecraft, builtin, read_spacecraft, write_spacecraft
+
+    monkeypatch.setattr(zoo, "ZOO_DIR", tmp_path / "zoo")
+    old = fake_run(tmp_path / "old")  # a run made before spacecraft.json: Tango
+    res = CliRunner().invoke(app, ["ship", str(old), "m-old"])
+    assert res.exit_code == 0, res.output
+    tango = builtin("tango")
+    card = json.loads((tmp_path / "zoo" / "m-old" / zoo.CARD).read_text())
+    assert card["spacecraft"] == {"name": "tango", "keypoints": 11, "identity": tango.identity}
+    assert read_spacecraft(tmp_path / "zoo" / "m-old") == tango
+
+    t = builtin("tango")
+    six = Spacecraft("tango6", t.keypoints[:6], t.centre, t.span, t.bounding_radius)
+    run = fake_run(tmp_path / "run")
+    write_spacecraft(run, six)
+    res = CliRunner().invoke(app, ["ship", str(run), "m-six"])
+    assert res.exit_code == 0, res.output
+    folder = tmp_path / "zoo" / "m-six"
+    card = json.loads((folder / zoo.CARD).read_text())
+    assert card["spacecraft"] == {"name": "tango6", "keypoints": 6, "identity": six.identity}
+    assert read_spacecraft(folder) == six
+    np.testing.assert_array_equal(read_spacecraft(folder).keypoints, six.keypoints)
+    # a detector from a run of another object: one line, nothing written
+    code, err = _main(monkeypatch, capsys, "ship", str(run), "m-mix", "--detector-from", str(old))
+    assert code == 2 and len(err.splitlines()) == 1, err
+    assert f"{old}: shows 'tango'" in err and "'tango6'" in err
+    assert not (tmp_path / "zoo" / "m-mix").exists()

@@ -86,3 +86,28 @@ def test_clipped_segment_lies_inside_and_on_the_line(c):
 def test_to_bgr_accepts_float_and_bgra():
     assert to_bgr(np.ones((4, 5))).max() == 255
     assert to_bgr(np.zeros((4, 5, 4), np.uint8)).shape == (4, 5, 3)
+
+
+def test_the_spacecraft_s_own_wireframe_is_drawn():
+    from satpose.spacecraft import Spacecraft, builtin
+
+    t = builtin("tango")
+    # a square of 4 keypoints 1 m across, with one edge: only that edge is drawn
+    square = np.array([[-0.5, -0.5, 0.0], [0.5, -0.5, 0.0], [0.5, 0.5, 0.0], [-0.5, 0.5, 0.0]])
+    sc = Spacecraft("square", square, np.zeros(3), 0.7, 0.8, edges=((0, 1),))
+    pose = Pose(Q_ID, np.array([0.0, 0.0, 12.0]))
+    blank = np.zeros((200, 320), np.uint8)
+    out = draw_overlay(blank, CAM, pose, None, spacecraft=sc)
+    uv = project_points(square, pose.q, pose.r, CAM)
+    assert _near_colour(out, (uv[0] + uv[1]) / 2, TRUE_COLOUR, radius=1)  # the edge
+    # no edge 3-0 (the body axes point the other way, to +x, +y, +z)
+    assert not _near_colour(out, (uv[3] + uv[0]) / 2, TRUE_COLOUR, radius=1)
+    # Tango's wireframe is the default, as before the spacecraft travelled
+    np.testing.assert_array_equal(
+        draw_overlay(blank, CAM, pose, None), draw_overlay(blank, CAM, pose, None, spacecraft=t)
+    )
+    # without edges its keypoints are drawn as dots
+    no_edges = Spacecraft("dots", square, np.zeros(3), 0.7, 0.8)
+    dots = draw_overlay(blank, CAM, pose, None, spacecraft=no_edges)
+    assert all(_near_colour(dots, p, TRUE_COLOUR, radius=1) for p in uv)
+    assert not _near_colour(dots, (uv[3] + uv[0]) / 2, TRUE_COLOUR, radius=1)

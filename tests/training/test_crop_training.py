@@ -276,3 +276,45 @@ def test_image_training_swaps_backgrounds_by_the_masks(tmp_path, speed_dataset, 
     assert det[small == 0].mean() > 0.95  # all but the spacecraft is the white background
     plain = open_source(speed_dataset, tiny_config()).train_dataset()[0]["det_image"][0].numpy()
     assert plain[small == 0].mean() < 0.5
+
+
+def _with_spacecraft(src, dst, n: int | None = None):
+    """A copy of crop folder ``src`` whose spacecraft is Tango's first ``n`` keypoints
+    (its shards' ``kp`` cut to them; ``n=None``: 6, the shards left with all 11)."""
+    from satpose.spacecraft import Spacecraft, builtin, write_spacecraft
+
+    t = builtin("tango")
+    k = 6 if n is None else n
+    dst.mkdir()
+    for f in cd.shard_files(src):
+        with np.load(f) as z:
+            rec = {key: z[key] for key in z.files}
+        if n is not None:
+            rec["kp"] = rec["kp"][:, :n]
+        np.savez(dst / f.name, **rec)
+    write_spacecraft(dst, Spacecraft(f"tango{k}", t.keypoints[:k], t.centre, 0.6, 1.2))
+    return dst
+
+
+def test_crops_of_another_spacecraft_train_for_its_keypoints(tmp_path, crop_sets, tiny_config):
+    from satpose.errors import SatposeError
+    from satpose.spacecraft import read_spacecraft
+    from satpose.training.api import train
+
+    train_dir, val_dir = crop_sets
+    six, six_val = (_with_spacecraft(d, tmp_path / d.name, 6) for d in crop_sets)
+    kw = {"model.pose.heads": ["keypoints"], "data.val_data": str(six_val)}
+    res = train(six, tmp_path / "run6", _cfg(tiny_config, **kw), progress=False)
+    assert res.finished and res.models["pose"].keypoint_head.out.out_channels == 6
+    assert read_spacecraft(tmp_path / "run6").n_keypoints == 6
+    rows = list(csv.DictReader((tmp_path / "run6" / "history.csv").open()))
+    assert all(float(r["val_kp_median_px"]) > 0 for r in rows)
+    # validation crops of another object, and shards that do not fit their spacecraft.json
+    bad = {"data.val_data": str(val_dir)}
+    with pytest.raises(SatposeError) as e:
+        train(six, tmp_path / "bad", _cfg(tiny_config, **bad), progress=False)
+    assert "\n" not in str(e.value) and str(e.value).startswith(f"{val_dir}: shows 'tango'")
+    wrong = _with_spacecraft(train_dir, tmp_path / "wrong")
+    with pytest.raises(SatposeError, match="crops hold 11 keypoints, its spacecraft.json names 6"):
+        train(wrong, tmp_path / "bad", _cfg(tiny_config), progress=False)
+    assert not (tmp_path / "bad").exists()
