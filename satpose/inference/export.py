@@ -129,6 +129,18 @@ def _max_diff(det, pose, names, info, n: int = 2, seed: int = 0) -> float:
     return float(max(np.abs(a - b).max() for a, b in zip(got, ref, strict=True)))
 
 
+def _spacecraft_entry(spacecraft) -> dict:
+    """``satpose_export.json``'s ``spacecraft``: its file, name, keypoint count, identity."""
+    from satpose.spacecraft import SPACECRAFT_FILE
+
+    return {
+        "file": SPACECRAFT_FILE,
+        "name": spacecraft.name,
+        "keypoints": spacecraft.n_keypoints,
+        "identity": spacecraft.identity,
+    }
+
+
 def export_run(
     run: str | Path,
     out: str | Path,
@@ -144,7 +156,7 @@ def export_run(
     from satpose.config import load_config
     from satpose.inference.onnx_backend import ExportInfo
     from satpose.inference.torch_backend import load_networks, run_camera, run_spacecraft
-    from satpose.spacecraft import SPACECRAFT_FILE, write_spacecraft
+    from satpose.spacecraft import write_spacecraft
     from satpose.zoo import resolve_run
 
     run, out = resolve_run(run), Path(out)
@@ -168,7 +180,7 @@ def export_run(
             shutil.copyfile(extra, out / f".{extra.name}.tmp")
             os.replace(out / f".{extra.name}.tmp", out / extra.name)
             files.append(out / extra.name)
-    files.append(write_spacecraft(out, spacecraft))
+    files.append(write_spacecraft(out, spacecraft))  # Tango's too: no guess left to readers
     hist = run / "train_histogram.json"
     meta = {
         "format": EXPORT_FORMAT,
@@ -203,14 +215,8 @@ def export_run(
         "pose_param": POSE_PARAM,
         "camera": camera.to_dict(),
         "train_histogram": hist.name if hist.is_file() else None,
-        "spacecraft": {
-            "file": SPACECRAFT_FILE,
-            "name": spacecraft.name,
-            "keypoints": spacecraft.n_keypoints,
-            "identity": spacecraft.identity,
-        },
+        "spacecraft": _spacecraft_entry(spacecraft),
     }
-
     atomic_write_text(out / EXPORT_FILE, json.dumps(meta, indent=2) + "\n")
     files.append(out / EXPORT_FILE)
     diff = _max_diff(det, pose_t, names, ExportInfo.read(out)) if check else None
