@@ -158,6 +158,28 @@ def tango_mesh() -> Mesh:
     return assemble(parts, closed=True)
 
 
+#: Meshes with more distinct vertices are framed by their convex hull's vertices.
+HULL_POINTS = 2000
+
+
+def mesh_bounds(mesh: Mesh) -> tuple[np.ndarray, float]:
+    """The centre of the mesh's bounding box and the radius about it that holds it."""
+    lo, hi = mesh.vertices.min(axis=0), mesh.vertices.max(axis=0)
+    centre = (lo + hi) / 2
+    return centre, float(np.linalg.norm(mesh.vertices - centre, axis=1).max())
+
+
+def frame_points(vertices: np.ndarray) -> np.ndarray:
+    """The distinct vertices, or for a large mesh its convex hull's: the same image box
+    and nearest depth for any pose in front of the camera."""
+    points = np.unique(vertices, axis=0)
+    if len(points) > HULL_POINTS:
+        from scipy.spatial import ConvexHull
+
+        points = points[ConvexHull(points).vertices]
+    return points
+
+
 def assemble(parts: list, *, closed: bool = False) -> Mesh:
     """One :class:`Mesh` from ``(vertices, normals, materials, anchors)`` parts (as
     :func:`quad`, :func:`box_faces` and :func:`rod` make them)."""
@@ -176,6 +198,8 @@ __all__ = [
     "Mesh",
     "assemble",
     "box_faces",
+    "frame_points",
+    "mesh_bounds",
     "quad",
     "rod",
     "tango_mesh",

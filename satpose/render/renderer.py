@@ -25,7 +25,7 @@ import numpy as np
 from satpose.geometry import Camera, matrix_from_quat
 from satpose.render import distortion, shaders, textures
 from satpose.render.layers import BACKGROUND_DEPTH, SAMPLES, RenderLayers, keypoint_visibility
-from satpose.render.mesh import Mesh, tango_mesh
+from satpose.render.mesh import Mesh, frame_points, mesh_bounds, tango_mesh
 from satpose.render.scene import EARTH_RADIUS_KM, SceneParams
 from satpose.tango import BOUNDING_RADIUS
 
@@ -53,8 +53,6 @@ def _sun_frame(sun: np.ndarray) -> np.ndarray:
 
 #: Tango's shadow volume: its centre (body frame) and radius.
 TANGO_CENTRE = (0.0, 0.0, 0.16)
-#: Meshes with more distinct vertices are framed by their convex hull's vertices.
-HULL_POINTS = 2000
 
 
 class Renderer:
@@ -115,20 +113,13 @@ class Renderer:
             radius = BOUNDING_RADIUS if radius is None else radius
         else:
             self.mesh = mesh
-            lo, hi = mesh.vertices.min(axis=0), mesh.vertices.max(axis=0)
-            c = (lo + hi) / 2 if centre is None else np.asarray(centre, dtype=np.float64)
-            if radius is None:
-                radius = float(np.linalg.norm(mesh.vertices - c, axis=1).max())
+            c, r = mesh_bounds(mesh) if centre is None else (np.asarray(centre, float), None)
+            radius = radius or r or float(np.linalg.norm(mesh.vertices - c, axis=1).max())
         self.centre, self.radius = c, float(radius)
         # the depth range of Tango's renders, scaled to another object's size
         scale = 1.0 if mesh is None else self.radius / BOUNDING_RADIUS
         self._near, self._far = NEAR * scale, FAR * scale
-        points = np.unique(self.mesh.vertices, axis=0)
-        if len(points) > HULL_POINTS:  # the image box of a body is its hull's
-            from scipy.spatial import ConvexHull
-
-            points = points[ConvexHull(points).vertices]
-        self._points = points
+        self._points = frame_points(self.mesh.vertices)
 
     # -- set-up -------------------------------------------------------------------------
     def _setup_programs(self) -> None:
