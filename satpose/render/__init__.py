@@ -1,4 +1,5 @@
-"""Synthetic SPEED / SPEED+ style data: a Tango-like model, an offscreen OpenGL
+"""Synthetic SPEED / SPEED+ style data: a Tango-like model (or another spacecraft:
+the built-in relay, a mesh file; :mod:`satpose.render.target`), an offscreen OpenGL
 renderer, SPEED-like scenes and the dataset writer behind ``satpose render``.
 
 moderngl is imported only when something renders, so importing this package is

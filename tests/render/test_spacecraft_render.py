@@ -16,6 +16,7 @@ import trimesh
 from satpose.data.labels import read_labels
 from satpose.errors import SatposeError
 from satpose.geometry import Camera, project_points
+from satpose.locks import LOCK_DIR
 from satpose.render.scene import image_rng, sample_pose
 from satpose.spacecraft import builtin, read_spacecraft
 
@@ -180,6 +181,17 @@ def test_relay_renders(tmp_path):
         )
         assert lb.extra["bbox"] is not None
         assert np.linalg.norm(lb.r) > 3.0 * sc.distance_scale
+
+
+def test_worker_processes_render_the_same_object(mesh_dataset, tmp_path):
+    """The spawned workers get the mesh with the plan: the same bytes as one process."""
+    from satpose.render import render_dataset
+
+    root, target, kw = mesh_dataset
+    other = render_dataset(tmp_path / "w", target=target, workers=2, **kw)
+    for f in sorted(root.rglob("*.*")):
+        if ".render" not in f.parts and LOCK_DIR not in f.parts:
+            assert (other / f.relative_to(root)).read_bytes() == f.read_bytes(), f
 
 
 def test_open_mesh_is_drawn_double_sided():
