@@ -21,38 +21,9 @@ stages=${STAGES:-99}
 read -r -a sp <<< "${SATPOSE:-.venv/bin/satpose}"  # the satpose command (may be "python3 -m satpose")
 mkdir -p "$work"
 log="$work/commands.txt"
-n_stage=0
-
 dry=${DRY:-}
-run() {  # run a satpose command, and record it (quoted, without the work folder's path)
-  local line
-  line=$(printf 'satpose'; printf ' %q' "$@")
-  echo "${line//$work\//}" >> "$log"
-  if [ -n "$dry" ]; then echo "${line//$work\//}"; else "${sp[@]}" "$@"; fi
-}
-
-stage() {  # stage RUN ARGS...: a `satpose train` stage, skipped once finished
-  local out=$1
-  shift
-  n_stage=$((n_stage + 1))
-  if [ "$n_stage" -gt "$stages" ]; then
-    echo "stopping before stage $n_stage (STAGES=$stages)"
-    exit 0
-  fi
-  if [ -f "$out/.done" ]; then
-    echo "stage $n_stage: $out finished"
-    return
-  fi
-  # shellcheck disable=SC2086
-  run train "$@" --out "$out" --no-progress $extra
-  [ -n "$dry" ] || touch "$out/.done"
-}
-
-rendered() {  # rendered DIR ARGS...: satpose render, once
-  local out=$1
-  shift
-  [ -f "$out/.done" ] || { run render "$out" "$@" && { [ -n "$dry" ] || touch "$out/.done"; }; }
-}
+# shellcheck source=scripts/stages.sh
+source scripts/stages.sh
 
 : > "$log"
 # -- data --------------------------------------------------------------------------------
