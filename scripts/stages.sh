@@ -4,11 +4,16 @@
 # The recipe sets: work, log, extra, stages, dry, and sp (the satpose command, an array).
 n_stage=0
 
-run() {  # run a satpose command, and record it
+record() {  # append a satpose command to $log (a finished stage's too: the card lists all)
   local line
   line=$(printf 'satpose'; printf ' %q' "$@")
   echo "${line//$work\//}" >> "$log"
-  if [ -n "$dry" ]; then echo "${line//$work\//}"; else "${sp[@]}" "$@"; fi
+  [ -z "$dry" ] || echo "${line//$work\//}"
+}
+
+run() {  # run a satpose command, and record it
+  record "$@"
+  [ -n "$dry" ] || "${sp[@]}" "$@"
 }
 
 stage() {  # stage RUN ARGS...: a `satpose train` stage, skipped once finished
@@ -20,6 +25,8 @@ stage() {  # stage RUN ARGS...: a `satpose train` stage, skipped once finished
     exit 0
   fi
   if [ -f "$out/.done" ]; then
+    # shellcheck disable=SC2086
+    [ -n "$dry" ] || record train "$@" --out "$out" --no-progress $extra
     echo "stage $n_stage: $out finished"
     return
   fi
@@ -31,5 +38,9 @@ stage() {  # stage RUN ARGS...: a `satpose train` stage, skipped once finished
 rendered() {  # rendered DIR ARGS...: satpose render, once
   local out=$1
   shift
-  [ -f "$out/.done" ] || { run render "$out" "$@" && { [ -n "$dry" ] || touch "$out/.done"; }; }
+  if [ -f "$out/.done" ]; then
+    [ -n "$dry" ] || record render "$out" "$@"
+  else
+    run render "$out" "$@" && { [ -n "$dry" ] || touch "$out/.done"; }
+  fi
 }
