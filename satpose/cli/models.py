@@ -38,6 +38,18 @@ def _test_time(cfg) -> str:
     return "; ".join(parts) or "none"
 
 
+def _spacecraft(m) -> str:
+    """The object a shipped model is for: its card's ``spacecraft`` entry, else the
+    model folder's spacecraft.json (Tango where there is none)."""
+    entry = m.card.get("spacecraft")
+    if not isinstance(entry, dict):
+        from satpose.spacecraft import read_spacecraft
+
+        sc = read_spacecraft(m.path)
+        entry = {"name": sc.name, "keypoints": sc.n_keypoints}
+    return f"{entry.get('name', '?')} ({entry.get('keypoints', '?')} keypoints)"
+
+
 def _describe(m) -> list[str]:
     from satpose.config import load_config
 
@@ -46,6 +58,7 @@ def _describe(m) -> list[str]:
     card = m.card
     lines = [
         f"{m.name}: {card.get('summary', '')}".rstrip(": "),
+        f"  spacecraft: {_spacecraft(m)}",
         f"  detector: {det.name} ({det.backbone}), input {det.input_size[1]}x{det.input_size[0]}, "
         f"{det.refine_passes} refinement pass(es)",
         f"  pose: {pose.backbone}, heads {'+'.join(pose.heads)}, crop "
@@ -69,9 +82,9 @@ def _describe(m) -> list[str]:
 def command(
     as_json: bool = typer.Option(False, "--json", help="Print the model cards as JSON."),
 ) -> None:
-    """List the shipped models: name, networks, input sizes, training data and command,
-    and their measured accuracy (numbers to 4 significant digits; --json gives the
-    cards as stored). A model's name works wherever a run folder does, e.g.
+    """List the shipped models: name, spacecraft, networks, input sizes, training data
+    and command, and their measured accuracy (numbers to 4 significant digits; --json
+    gives the cards as stored). A model's name works wherever a run folder does, e.g.
     `satpose predict tango-quick IMAGES --camera speed --out OUT`."""
     from satpose.zoo import shipped_models
 

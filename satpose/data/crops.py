@@ -172,7 +172,7 @@ def cut_shards(
             elif (img.shape[1], img.shape[0]) != size:
                 raise SatposeError(f"{lb.filename}: {img.shape[1]}x{img.shape[0]}, not {size}")
             rng = np.random.default_rng([seed, s0 + j])
-            box = label_box_at(lb, ds.camera, size)
+            box = label_box_at(lb, ds.camera, size, keypoints=keypoints)
             cw = crop_window(box, (crop, crop), scale=scale, jitter=jitter, rng=rng)
             rec["images"][j] = apply_crop(img, cw)
             mask_path = sp.mask_path(lb)

@@ -28,6 +28,7 @@ from satpose.inference.pipeline import Pipeline
 
 if TYPE_CHECKING:
     from satpose.inference.load import LoadedModel, ModelSource
+    from satpose.spacecraft import Spacecraft
 
 __all__ = [
     "Failure",
@@ -272,7 +273,9 @@ def predict_files(
         raise SatposeError(
             f"none of the {len(paths)} images can be used:\n{describe_problems(failed)}"
         )
-    return PredictRun(results, failed, write_predictions(out, results, pred.camera, failed))
+    spacecraft = getattr(pred.pipeline.settings, "spacecraft", None)
+    written = write_predictions(out, results, pred.camera, failed, spacecraft=spacecraft)
+    return PredictRun(results, failed, written)
 
 
 def _method_fields(p: Prediction) -> dict:
@@ -291,12 +294,16 @@ def write_predictions(
     predictions: Sequence[Prediction],
     camera: Camera,
     failed: Sequence[Failure] = (),
+    *,
+    spacecraft: Spacecraft | None = None,
 ) -> list[Path]:
     """``OUT.csv`` in the Kelvins 2019 layout (``filename, q1..q4, r1..r3``, no header)
-    and ``OUT.json`` with boxes, detector confidences and flags, the pose method (and
-    with the keypoint head the keypoints, their confidences and the reprojection
-    error), timings and the ``failed`` images (file name, path, reason). ``out`` may be
-    given with or without a ``.csv`` / ``.json`` suffix. Both are written atomically."""
+    and ``OUT.json`` with the ``spacecraft`` the model is for (name, keypoint count,
+    identity; left out when None), boxes, detector confidences and flags, the pose
+    method (and with the keypoint head the keypoints, their confidences and the
+    reprojection error), timings and the ``failed`` images (file name, path, reason).
+    ``out`` may be given with or without a ``.csv`` / ``.json`` suffix. Both are written
+    atomically."""
     from satpose.data.submission import SubmissionRow, write_submission
     from satpose.fileio import atomic_write_text
 
@@ -305,8 +312,14 @@ def write_predictions(
     csv_path, json_path = base.with_name(base.name + ".csv"), base.with_name(base.name + ".json")
     rows = [SubmissionRow(p.filename, p.q, p.r) for p in predictions]
     write_submission(csv_path, rows, challenge="speed")
-    doc = {
-        "camera": camera.to_dict(),
+    doc: dict = {"camera": camera.to_dict()}
+    if spacecraft is not None:
+        doc["spacecraft"] = {
+            "name": spacecraft.name,
+            "keypoints": spacecraft.n_keypoints,
+            "identity": spacecraft.identity,
+        }
+    doc |= {
         "predictions": [
             {
                 "filename": p.filename,

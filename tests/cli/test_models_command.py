@@ -57,3 +57,25 @@ def test_models_prints_four_significant_digits_and_the_commands(tmp_path, monkey
     assert "0.8974928324213002" not in res.output
     raw = json.loads(CliRunner().invoke(app, ["models", "--json"]).output)
     assert raw["tango-x"]["metrics"] == card["metrics"]  # the card as stored
+
+
+def test_models_names_each_model_s_spacecraft(tmp_path, monkeypatch):
+    from satpose.config import load_preset
+
+    monkeypatch.setattr(zoo, "ZOO_DIR", tmp_path)
+    cards = {
+        "pinwheel-x": {"spacecraft": {"name": "pinwheel", "keypoints": 12, "identity": "ab"}},
+        "tango-x": {"summary": "made before cards named their object"},
+    }
+    for name, card in cards.items():
+        d = tmp_path / name
+        d.mkdir()
+        (d / "config.yaml").write_text(load_preset("quick").to_yaml())
+        for f in ("detector.safetensors", "pose.safetensors"):
+            (d / f).write_bytes(b"")
+        (d / zoo.CARD).write_text(json.dumps(card))
+    res = CliRunner().invoke(app, ["models"])
+    assert res.exit_code == 0, res.output
+    lines = res.output.splitlines()
+    assert "  spacecraft: pinwheel (12 keypoints)" in lines
+    assert "  spacecraft: tango (11 keypoints)" in lines  # no entry, no spacecraft.json

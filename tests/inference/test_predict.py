@@ -53,6 +53,10 @@ def test_predict_cli_writes_kelvins_csv_and_json(trained, tmp_path):
         assert (p["reprojection_px"] is None) == (p["method"] == "transformer")
         assert (p["box_pose"] is None) == (p["method"] == "transformer")
     assert doc["camera"]["width"] == 128
+    from satpose.spacecraft import builtin
+
+    tango = builtin("tango")
+    assert doc["spacecraft"] == {"name": "tango", "keypoints": 11, "identity": tango.identity}
     from satpose.data.submission import read_submission
 
     sub = read_submission(tmp_path / "sub.csv", challenge="speed")
@@ -110,3 +114,19 @@ def test_tta_option_reaches_the_pipeline(trained, tmp_path):
         app(["predict", str(run), str(data / "images" / "test"), "--out", str(out), flag],
             standalone_mode=False)  # fmt: skip
         assert len((tmp_path / f"{flag.strip('-')}.csv").read_text().splitlines()) == 2
+
+
+def test_predictions_record_the_spacecraft_they_are_of(tmp_path):
+    from satpose.geometry import Camera
+    from satpose.inference.predict import Prediction, write_predictions
+    from satpose.spacecraft import Spacecraft
+
+    kp = np.random.default_rng(0).normal(size=(12, 3))
+    sc = Spacecraft("pinwheel", kp, np.zeros(3), 1.5, 3.0, mesh="pinwheel.glb")
+    p = Prediction(np.array([1.0, 0, 0, 0]), np.array([0, 0, 10.0]), np.zeros(4), filename="a")
+    cam = Camera(100.0, 100.0, 64.0, 40.0, 128, 80)
+    write_predictions(tmp_path / "p", [p], cam, spacecraft=sc)
+    doc = json.loads((tmp_path / "p.json").read_text())
+    assert doc["spacecraft"] == {"name": "pinwheel", "keypoints": 12, "identity": sc.identity}
+    write_predictions(tmp_path / "q", [p], cam)  # no record given: none written
+    assert "spacecraft" not in json.loads((tmp_path / "q.json").read_text())
