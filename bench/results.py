@@ -357,6 +357,44 @@ def _onnx_body(d: dict) -> list[str]:
     return out
 
 
+def _own_commands(work: Path) -> list[list[str]]:
+    args = ["--work", work / "own-spacecraft", "--json", work / "own-spacecraft.json"]
+    return [_bench("bench_own_spacecraft.py", *args)]
+
+
+def _own_value(v) -> str:
+    f = _finite(v) if isinstance(v, float) else None
+    return f"{f:.4g}" if f is not None else str(v)
+
+
+def _own_body(d: dict) -> list[str]:
+    lab, pred = d.get("labels") or {}, d.get("predict") or {}
+    sc = pred.get("spacecraft") or {}
+    out = [
+        f"A mesh satpose had never seen (`{d.get('mesh', '-')}`, trimesh primitives, 12 "
+        f"keypoints given), {d.get('n_train', '-')} training and {d.get('n_test', '-')} test "
+        f"images at {d.get('size', '-')} (seed {d.get('seed', '-')}), "
+        f"{lab.get('labels', '-')} labels measured; `satpose train --minutes "
+        f"{_own_value(d.get('train_minutes', '-'))}` (the default preset, random weights) and "
+        "`satpose predict`, no mesh flag after the render.",
+        "",
+        "| figure | measured | target | |",
+        "|---|---|---|---|",
+    ]
+    for r in d.get("figures", []):
+        met = "met" if r.get("met") else "NOT met"
+        out.append(f"| {r['figure']} | {_own_value(r.get('value'))} | {r['target']} | {met} |")
+    extra = [f"lowest box IoU {num(lab.get('box_iou_min'), 4)}"]
+    extra.append(f"keypoint counts in the predictions {pred.get('keypoint_counts', '-')}")
+    extra.append(f"failed images {pred.get('failed', '-')}")
+    if sc:
+        extra.append(f"predictions' spacecraft {sc.get('name')} ({sc.get('keypoints')} keypoints)")
+    out += ["", "Also: " + "; ".join(extra) + "."]
+    if d.get("commands"):
+        out += ["", "The commands it ran:", "", "```bash", *d["commands"], "```"]
+    return out
+
+
 SECTIONS: tuple[Section, ...] = (
     Section(
         "shipped",
@@ -412,6 +450,20 @@ SECTIONS: tuple[Section, ...] = (
         lambda work: work / "onnx.json",
         _onnx_body,
         parse=parse_onnx,
+    ),
+    Section(
+        "own-spacecraft",
+        "Your own spacecraft: the acceptance check",
+        "own-spacecraft.json",
+        "What `bench/bench_own_spacecraft.py` writes: a spacecraft built from trimesh "
+        "primitives (cylinder bus, two panels on struts, cone antenna; 3 x 0.8 x 1.4 m) as "
+        "GLB with 12 keypoints, rendered by `satpose render --mesh --keypoints`; the labels' "
+        "keypoints against the given keypoints projected, the mask's box against the "
+        "projected mesh's, then a one-minute `satpose train` and `satpose predict` with no "
+        "mesh flag. About a minute on 2 CPU cores (the train is capped at 1 minute).",
+        _own_commands,
+        lambda work: work / "own-spacecraft.json",
+        _own_body,
     ),
 )
 BY_NAME = {s.name: s for s in SECTIONS}
