@@ -4,7 +4,13 @@ A hexagonal-prism bus (MLI foil) standing on its bottom face, one long solar win
 on a boom to +y (cells on both faces), a dish antenna (an open cone, so the mesh is
 drawn double-sided) on a mast at the top with a feed rod through its centre, and a
 whip antenna under the bus. Body frame: origin at the centre of the bottom face, z up
-through the top face, metres. Its 16 keypoints are vertices of this mesh.
+through the top face, metres. Its 12 keypoints are vertices of this mesh.
+
+The keypoints are corners that an image tells apart: the bus corners beside the
+wing's side and the top corners opposite it, the wing's corners and the two tips. A
+first set of 16 put a keypoint on every top corner of the six-fold bus and one on
+the dish's round rim; fine-tuned on it, 91 % of the keypoints more than 8 px off lay
+on another keypoint's true place (docs/own_spacecraft.md).
 """
 
 from __future__ import annotations
@@ -39,22 +45,22 @@ def _corner(k: int, z: float) -> np.ndarray:
 
 
 def relay_keypoints() -> np.ndarray:
-    """(16, 3): top corners 0-5, bottom corners 1, 3, 5, the wing's outer then inner
-    corners (low, high), the dish rim at +x, the feed tip and the whip tip."""
-    pts = [_corner(k, BUS_HEIGHT) for k in range(6)]
-    pts += [_corner(k, 0.0) for k in (1, 3, 5)]
+    """(12, 3): the top then bottom corners of the side facing the wing (corners 1 and
+    2), the top corners of the opposite side (4 and 5), the wing's outer then inner
+    corners (low, high), the feed tip and the whip tip."""
+    pts = [_corner(k, BUS_HEIGHT) for k in (1, 2)] + [_corner(k, 0.0) for k in (1, 2)]
+    pts += [_corner(k, BUS_HEIGHT) for k in (4, 5)]
     pts += [[0.0, WING_Y[1], WING_Z[0]], [0.0, WING_Y[1], WING_Z[1]]]
     pts += [[0.0, WING_Y[0], WING_Z[0]], [0.0, WING_Y[0], WING_Z[1]]]
-    pts += [[DISH_RADIUS, 0.0, DISH_RIM_Z], FEED_TIP, WHIP_TIP]
+    pts += [FEED_TIP, WHIP_TIP]
     return np.array(pts, dtype=np.float64)
 
 
-#: Wireframe for overlays: the top hexagon, three side edges, the wing, dish and whip.
+#: Wireframe for overlays: the bus side facing the wing, the top corners across the
+#: bus, the wing, and the tips to the nearest top corner.
 RELAY_EDGES: tuple[tuple[int, int], ...] = (
-    *((k, (k + 1) % 6) for k in range(6)),
-    (1, 6), (3, 7), (5, 8), (6, 7), (7, 8), (8, 6),
-    (9, 10), (10, 12), (12, 11), (11, 9),
-    (13, 14), (7, 15),
+    (0, 1), (1, 3), (3, 2), (2, 0), (1, 4), (4, 5), (5, 0),
+    (6, 7), (7, 9), (9, 8), (8, 6), (0, 10), (4, 11),
 )  # fmt: skip
 
 

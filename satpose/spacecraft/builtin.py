@@ -66,7 +66,7 @@ BUILTIN: dict[str, BuiltinEntry] = {
     "relay": BuiltinEntry(
         _relay,
         "satpose.render.relay_mesh:relay_mesh",
-        "a relay satellite: hexagonal bus, one solar wing on a boom, a dish (16 keypoints)",
+        "a relay satellite: hexagonal bus, one solar wing on a boom, a dish (12 keypoints)",
     ),
 }
 

@@ -172,7 +172,7 @@ def test_relay_renders(tmp_path):
         target=builtin_target("relay"),
     )  # fmt: skip
     sc = read_spacecraft(root)
-    assert sc.name == "relay" and sc.n_keypoints == 16
+    assert sc.name == "relay" and sc.n_keypoints == 12
     for lb in read_labels(root / "train.json"):
         np.testing.assert_allclose(
             lb.extra["keypoints"],

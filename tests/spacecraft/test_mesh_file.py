@@ -178,7 +178,7 @@ def test_relay_record_agrees_with_its_mesh():
     np.testing.assert_allclose(sc.extent, surf.extents, atol=1e-3)
     radius = np.linalg.norm(m.vertices, axis=1).max()
     assert radius <= sc.bounding_radius < radius + 0.01
-    assert 14 <= sc.n_keypoints <= 16 and sc.n_keypoints != 11
+    assert sc.n_keypoints == 12
     assert surface_distance(surf, sc.keypoints).max() < 1e-9
     d = np.linalg.norm(sc.keypoints[:, None] - sc.keypoints[None], axis=2)
     assert (d + np.eye(sc.n_keypoints)).min() > 0.1  # distinct and spread
