@@ -61,7 +61,7 @@ card=(--detector-from "$work/detector" --dest "$work/$name"
   --summary "$weights fine-tuned to this spacecraft by scripts/fine_tune_spacecraft.sh"
   --data "satpose render (the commands)")
 run ship "$work/pose" "$name" "${card[@]}" --commands "$log"
-if [ -f "$data/test.json" ]; then  # a SPEED-layout test split to score
+if grep -qs '"filename"' "$data/test.json"; then  # a SPEED-layout test split with images
   run evaluate "$work/$name" "$data" --split test --out "$work/eval" --overwrite
   [ -n "$dry" ] || "${sp[@]}" ship "$work/pose" "$name" "${card[@]}" --commands "$log" \
     --metrics "$work/eval/metrics.json"
