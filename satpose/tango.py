@@ -35,3 +35,10 @@ WIREFRAME_EDGES: tuple[tuple[int, int], ...] = (
 
 #: Radius of a sphere about the body origin that holds the whole spacecraft (m).
 BOUNDING_RADIUS: float = float(np.linalg.norm(KEYPOINTS, axis=1).max())
+
+#: Body point the pose sampler aims at: the middle of the body (m, body frame).
+CENTRE: np.ndarray = np.array([0.0, 0.02, 0.16])
+CENTRE.setflags(write=False)
+#: Radius (m) about CENTRE that holds most of the outline; other objects' pose
+#: distances scale with their span over this one.
+SPAN: float = 0.6

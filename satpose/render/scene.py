@@ -29,10 +29,6 @@ DISTANCE_MEDIAN = 10.0
 DISTANCE_LOG_SIGMA = 0.55
 #: Share of images whose spacecraft may reach past the image edge (truncated).
 TRUNCATED_SHARE = 0.04
-#: Radius (m) about BODY_CENTRE that holds most of the spacecraft's outline.
-SPAN_RADIUS = 0.6
-#: Body point the pose sampler aims at: the middle of the body (m, body frame).
-BODY_CENTRE = np.array([0.0, 0.02, 0.16])
 
 
 @dataclass(frozen=True)
@@ -178,10 +174,12 @@ def sample_pose(
     truncated by the edge."""
     from satpose.geometry import backproject, matrix_from_quat
 
-    span, body_centre, scale = SPAN_RADIUS, BODY_CENTRE, 1.0
-    if spacecraft is not None:
-        span, body_centre = float(spacecraft.span), spacecraft.centre
-        scale = spacecraft.distance_scale
+    if spacecraft is None:
+        from satpose.spacecraft import builtin
+
+        spacecraft = builtin("tango")
+    span, body_centre = float(spacecraft.span), spacecraft.centre
+    scale = spacecraft.distance_scale
     q = random_quaternions(1, rng)[0]
     dist = sample_distance(rng) * scale
     w, h = camera.width, camera.height

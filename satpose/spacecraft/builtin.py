@@ -27,13 +27,13 @@ class BuiltinEntry:
 
 
 def _tango() -> Spacecraft:
-    from satpose.tango import BOUNDING_RADIUS, KEYPOINTS, WIREFRAME_EDGES
+    from satpose.tango import BOUNDING_RADIUS, CENTRE, KEYPOINTS, SPAN, WIREFRAME_EDGES
 
     return Spacecraft(
         name="tango",
         keypoints=KEYPOINTS,
-        centre=np.array([0.0, 0.02, 0.16]),
-        span=0.6,
+        centre=CENTRE,
+        span=SPAN,
         bounding_radius=BOUNDING_RADIUS,
         edges=WIREFRAME_EDGES,
         mesh="builtin:tango",

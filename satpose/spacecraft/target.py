@@ -12,13 +12,14 @@ import numpy as np
 
 from satpose.errors import SatposeError
 from satpose.fileio import atomic_write_text, read_json
+from satpose.tango import SPAN as TANGO_SPAN
 
 SPACECRAFT_FILE = "spacecraft.json"
 #: Fewest keypoints a pose can be solved from (PnP).
 MIN_KEYPOINTS = 4
 #: Tango's span (m) about its body centre: the size the pose sampler's distances
 #: were chosen for; another object's distances scale with its span over this.
-REFERENCE_SPAN = 0.6
+REFERENCE_SPAN = TANGO_SPAN
 
 
 @dataclass(frozen=True, eq=False)
