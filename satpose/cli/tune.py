@@ -152,9 +152,9 @@ def command(
 
 
 def _config_path(config: str) -> Path:
-    from satpose.tune.config import DEFAULT_CONFIG
+    from satpose.tune.config import PACKAGED
 
-    path = DEFAULT_CONFIG if config == "default" else Path(config)
+    path = PACKAGED[config] if config in PACKAGED else Path(config)
     if not path.is_file():
         raise SatposeError(f"{path}: tune config not found")
     return path

@@ -115,6 +115,10 @@ class OptimConfig(_Strict):
     # network's "backbone", its "transformer" or "keypoints" head, the "detector";
     # e.g. [backbone, keypoints]: the dual-channel transformer on trained features
     freeze: list[Literal["backbone", "transformer", "keypoints", "detector"]] = []
+    # pose-network heads that start from random weights even where ``weights`` has
+    # them, e.g. [transformer]: a transformer of another depth trained on a fine-tune's
+    # features (what `satpose tune`'s transformer study does)
+    reinit: list[Literal["transformer", "keypoints"]] = []
 
 
 class LossConfig(_Strict):

@@ -157,7 +157,7 @@ class Networks:
     def lr(self) -> float:
         return self.optimizer.param_groups[0]["lr"]
 
-    def load_initial(self, source: str) -> list[str]:
+    def load_initial(self, source: str, reinit: tuple[str, ...] = ()) -> list[str]:
         """Start from the best networks of a run folder or a shipped model (a
         fine-tune): both networks' weights, which must fit this config's networks,
         except for pose-network heads that one side lacks (a head not in the weights
@@ -165,7 +165,8 @@ class Networks:
         Returns a line for each such head. A run that does not train the detector
         may start from a pose-network run without one (a crop dataset's). Weights of
         a spacecraft with another number of keypoints load but for the keypoint head's
-        last layer, which starts from random weights (:func:`keypoint_count_note`)."""
+        last layer, which starts from random weights (:func:`keypoint_count_note`).
+        The pose-network heads named in ``reinit`` start from random weights too."""
         from satpose.model.weights import load_state_dict_checked, load_weights
         from satpose.zoo import resolve_run
 
@@ -176,16 +177,23 @@ class Networks:
             if kind == "detector" and not self.train_detector and not path.is_file():
                 continue
             state, _ = load_weights(path, kind=kind)
+            heads = getattr(module, "HEAD_MODULES", {})
+            if kind == "pose" and reinit:
+                state = _without_heads(state, [m for h in reinit for m in heads.get(h, ())])
+                fresh = [h for h in reinit if any(hasattr(module, m) for m in heads.get(h, ()))]
+                notes += [f"{path}: {h} head from random weights (optim.reinit)" for h in fresh]
+                self.random_heads += tuple(fresh)
             note = keypoint_count_note(module, state) if kind == "pose" else None
             if note:
                 notes.append(f"{path}: {note}")
                 self.random_heads += ("keypoints",)
-            heads = getattr(module, "HEAD_MODULES", {})
             optional = tuple(m for mods in heads.values() for m in mods)
             skipped = load_state_dict_checked(module, state, path, optional=optional)
             for name, mods in heads.items():
                 if any(m in skipped for m in mods):
                     own = any(hasattr(module, m) for m in mods)
+                    if name in reinit:
+                        continue  # said above
                     self.random_heads += (name,) if own else ()
                     notes.append(
                         f"{path}: no {name} head in these weights: it starts from random weights"
@@ -333,3 +341,8 @@ class Networks:
         # NaN: this step did not train the pose network (its loss is not 0 there)
         lp_shown = lp.item() if self._trains_pose(cfg, step) else math.nan
         return loss.item(), lp_shown, ld.item() if self.train_detector else math.nan
+
+
+def _without_heads(state: dict, modules: list[str]) -> dict:
+    """``state`` without the weights of the named submodules."""
+    return {k: v for k, v in state.items() if not any(k.startswith(m + ".") for m in modules)}

@@ -125,8 +125,8 @@ class Trainer:
         elif self.cfg.weights:
             from satpose.zoo import size_differences
 
-            notes = self.nets.load_initial(self.cfg.weights)
-            notes += size_differences(self.cfg.weights, self.cfg)
+            notes = self.nets.load_initial(self.cfg.weights, tuple(self.cfg.optim.reinit))
+            notes += size_differences(self.cfg.weights, self.cfg, detector=self.nets.train_detector)
             for note in notes if self.info.is_main else ():
                 tqdm.write(note)
         self.nets.wrap_ddp(self.info, self.device, self.cfg)

@@ -17,6 +17,8 @@ from satpose.config.schema import format_errors, read_yaml
 from satpose.errors import SatposeError
 
 DEFAULT_CONFIG = Path(__file__).parent / "default.yaml"
+#: The packaged tune configs by the name `satpose tune NAME` takes.
+PACKAGED = {"default": DEFAULT_CONFIG, "transformer": Path(__file__).parent / "transformer.yaml"}
 
 
 class _Strict(BaseModel):
@@ -126,13 +128,15 @@ def load_tune_config(path: Path | None = None) -> TuneConfig:
 def with_options(
     cfg: TuneConfig, *, sampler: str | None = None, trial_minutes: float | None = None
 ) -> TuneConfig:
-    """``cfg`` with the command line's ``--sampler`` and ``--trial-minutes`` applied."""
+    """``cfg`` with the command line's ``--sampler`` and ``--trial-minutes`` applied (a
+    sampler other than the config's keeps of its options only ``n_startup_trials``,
+    which every sampler but ``random`` takes: the same random start for a comparison)."""
     if sampler is not None:
         from satpose.tune.sampler import SAMPLERS
 
         if sampler not in SAMPLERS:
             raise SatposeError(f"--sampler {sampler!r}: choose one of {', '.join(SAMPLERS)}")
-        cfg = cfg.model_copy(update={"sampler": cfg.sampler.model_copy(update={"name": sampler})})
+        cfg = cfg.model_copy(update={"sampler": _switched(cfg.sampler, sampler)})
     if trial_minutes is not None:
         if not isinstance(cfg.objective, TrainObjective):
             raise SatposeError("--trial-minutes: only a train objective has a training to cap")
@@ -141,3 +145,13 @@ def with_options(
         obj = cfg.objective.model_copy(update={"minutes": float(trial_minutes)})
         cfg = cfg.model_copy(update={"objective": obj})
     return cfg
+
+
+def _switched(current: SamplerConfig, name: str) -> SamplerConfig:
+    """``current`` with sampler ``name``; the options of another sampler dropped but
+    ``n_startup_trials`` (kept for all but ``random``)."""
+    if name == current.name:
+        return current
+    keep = {} if name == "random" else {"n_startup_trials"}
+    options = {k: v for k, v in current.options.items() if k in keep}
+    return current.model_copy(update={"name": name, "options": options})

@@ -84,13 +84,16 @@ def weights_sizes(source: Path | str) -> dict:
     }
 
 
-def size_differences(source: Path | str, cfg) -> list[str]:
+def size_differences(source: Path | str, cfg, *, detector: bool = True) -> list[str]:
     """A line for each of :func:`weights_sizes` in which ``cfg`` (a
     :class:`~satpose.config.TrainConfig` fine-tuning ``source``) differs from the
     weights' own: what a fine-tune through the Python API should be told (``satpose
-    train --weights`` and the demo keep the weights' sizes)."""
+    train --weights`` and the demo keep the weights' sizes); ``detector=False``: the
+    run does not train the detector, whose sizes are then not compared."""
     own, notes = cfg.to_dict(), []
     for key, want in weights_sizes(source).items():
+        if not detector and key.startswith("model.detector."):
+            continue
         have = reduce(dict.__getitem__, key.split("."), own)
         if have != want:
             notes.append(

@@ -539,3 +539,32 @@ def test_fine_tune_from_weights_with_other_pose_heads(tmp_path, tiny_config):
     other = tiny_config(**{"model.pose.heads": ["keypoints"], "model.pose.backbone": "lcnet_050"})
     with pytest.raises(SatposeError, match="do not fit"):
         Networks.build(other, torch.device("cpu"), 10).load_initial(str(tmp_path / "src"))
+
+
+def test_reinit_starts_a_head_from_random_weights(tmp_path, tiny_config):
+    """optim.reinit: the named head is not loaded (another depth may then be trained),
+    the rest is; without it the same weights load whole."""
+    from satpose.training.networks import Networks
+
+    both = tiny_config(**{"model.pose.heads": ["transformer", "keypoints"]})
+    torch.manual_seed(1)
+    src = Networks.build(both, torch.device("cpu"), 10)
+    src.save_weights(tmp_path / "src", both)
+    deeper = tiny_config(
+        **{"model.pose.heads": ["transformer"], "model.pose.num_encoder_layers": 3}
+    )
+    with pytest.raises(SatposeError, match="do not fit"):
+        Networks.build(deeper, torch.device("cpu"), 10).load_initial(str(tmp_path / "src"))
+    torch.manual_seed(2)
+    nets = Networks.build(deeper, torch.device("cpu"), 10)
+    before = {k: v.clone() for k, v in nets.pose.state_dict().items()}
+    notes = nets.load_initial(str(tmp_path / "src"), reinit=("transformer",))
+    assert any("transformer head from random weights (optim.reinit)" in n for n in notes)
+    assert any("keypoints head is not in this config" in n for n in notes)
+    assert nets.random_heads == ("transformer",)
+    want = src.pose.state_dict()
+    for k, v in nets.pose.state_dict().items():
+        if k.startswith(("translation.", "orientation.")):
+            assert torch.equal(v, before[k]), k
+        else:
+            assert torch.equal(v, want[k]), k  # the backbone

@@ -244,3 +244,22 @@ def test_print_config_and_rerun_from_the_saved_config(tmp_path, fake_training) -
     assert [t.params for t in first.trials] == [t.params for t in second.trials]
     res = _tune(_write(tmp_path), "--study", "x", "--trial-minutes", "0")
     assert isinstance(res.exception, SatposeError) and "above 0" in str(res.exception)
+
+
+def test_the_packaged_transformer_study_resolves_and_its_sampler_can_switch() -> None:
+    """`satpose tune transformer`: its trials' training config resolves (every space key
+    a training-config key); --sampler keeps n_startup_trials alone (random: nothing)."""
+    from satpose.tune import load_tune_config
+    from satpose.tune.config import PACKAGED, with_options
+    from satpose.tune.objective import check_space
+
+    cfg = load_tune_config(PACKAGED["transformer"])
+    base = check_space(cfg)
+    assert base.optim.reinit == ["transformer"] and base.model.pose.heads == ("transformer",)
+    assert base.optim.freeze == ["backbone"] and base.weights == "tango-quick"
+    assert cfg.sampler.options == {"beta": 2.0, "n_startup_trials": 10}
+    assert with_options(cfg, sampler="tpe").sampler.options == {"n_startup_trials": 10}
+    assert with_options(cfg, sampler="random").sampler.options == {}
+    assert with_options(cfg, sampler="gp-ucb").sampler == cfg.sampler
+    res = _tune("transformer", "--print-config")
+    assert res.exit_code == 0 and res.output == PACKAGED["transformer"].read_text()

@@ -169,3 +169,6 @@ def test_a_fine_tune_keeps_the_sizes_of_its_weights_unless_told_otherwise(tmp_pa
     notes = zoo.size_differences(run, load_preset("quick"))
     assert len(notes) == 4 and all("trained with" in n for n in notes)
     assert "model.pose.input_size = [96, 96], this run has [128, 128]" in notes[0]
+    # a run that trains no detector (a crop dataset's) is not told of the detector's
+    pose_only = zoo.size_differences(run, load_preset("quick"), detector=False)
+    assert pose_only == [n for n in notes if "model.pose." in n] and len(pose_only) == 1
