@@ -1,7 +1,7 @@
 """Does a tune study's short per-trial budget rank configurations as a longer one does?
 
-Trains a handful of configurations of a tune config's space (its packaged default
-point first, then points spread over the space) at the config's own number of steps
+Trains a handful of configurations of a tune config's space (its ``baseline`` first,
+then points spread over the transformer study's space) at the config's own number of steps
 and at ``--factor`` times that, with the study's own objective (the same training and
 score), and prints each score and Spearman's rank correlation between the two budgets.
 Each run is a run folder under --out (resumed when the script is rerun); the scores
@@ -18,8 +18,6 @@ import json
 from pathlib import Path
 from typing import Any
 
-#: The transformer study's default point: the quick preset's own values.
-DEFAULT_POINT = {"lr": 1e-3, "dropout": 0.0, "encoder": 1, "decoder": 1}
 #: Points spread over the transformer study's space (learning rate over its decades).
 SPREAD = [
     {"lr": 1e-4, "dropout": 0.2, "encoder": 2, "decoder": 1},
@@ -32,11 +30,9 @@ SPREAD = [
 
 def score_at(cfg, params: dict[str, Any], steps: int, data: Path, run_dir: Path) -> float:
     """The study's score of ``params`` with the schedule set to ``steps``."""
-    from satpose.tune.objective import train_score_fn
+    from satpose.tune.objective import train_score_fn, with_steps
 
-    over = {**cfg.objective.overrides, "optim.steps": steps, "runtime.val_every_steps": steps}
-    obj = cfg.objective.model_copy(update={"overrides": over})
-    return train_score_fn(obj, cfg.space, data)(params, run_dir)
+    return train_score_fn(with_steps(cfg.objective, steps), cfg.space, data)(params, run_dir)
 
 
 def main() -> None:
@@ -56,7 +52,8 @@ def main() -> None:
     cfg = load_tune_config(PACKAGED.get(args.config, Path(args.config)))
     short = int(cfg.objective.overrides["optim.steps"])
     budgets = (short, short * args.factor)
-    points = [DEFAULT_POINT, *SPREAD][: args.points]
+    points = ([cfg.baseline] if cfg.baseline else []) + SPREAD
+    points = points[: args.points]
     args.out.mkdir(parents=True, exist_ok=True)
     saved = args.out / "budget.json"
     rows = json.loads(saved.read_text()) if saved.is_file() else []

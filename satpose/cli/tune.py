@@ -15,10 +15,13 @@ if TYPE_CHECKING:
 ConfigArg = Annotated[
     str,
     typer.Argument(
-        help="Tune config YAML (search space, objective, sampler, study), or 'default' for "
-        "the packaged one: learning rate, dropout and encoder depth (the hyperparameters "
-        "the paper names, over ranges satpose chose) on the quick preset, 20 minutes a "
-        "trial. 'satpose tune default --print-config > tune.yaml' writes it out to edit.",
+        help="Tune config YAML (search space, objective, sampler, study), or a packaged "
+        "one: 'default' (learning rate, dropout and encoder depth, the hyperparameters "
+        "the paper names over ranges satpose chose, on the quick preset, 20 minutes a "
+        "trial) or 'transformer' (learning rate, dropout, encoder and decoder depth of "
+        "the dual-channel transformer on tango-quick's frozen backbone, 200 steps a trial "
+        "on a 160-px crop folder: the study of docs/tuning.md). "
+        "'satpose tune default --print-config > tune.yaml' writes one out to edit.",
     ),
 ]
 StudyOpt = Annotated[
@@ -119,6 +122,10 @@ def command(
     Every worker runs the same command (each gets its own seed). A killed worker's trial
     is re-queued after study.grace_period seconds without heartbeat; rerunning the command
     resumes an interrupted study; OUT/tune_config.yaml reruns it as a new study.
+
+    The samplers compared on the transformer study (GP-UCB, random search, TPE, two
+    seeds; the optimum retrained and tested against the baseline), in one command:
+    bash scripts/tune_transformer_study.sh (docs/tuning.md).
     """
     path = _config_path(config)
     if print_config:

@@ -219,7 +219,8 @@ def training_section(run: Path) -> Section | None:
 
 def tuning_section(study: Path, run: Path | None = None) -> Section:
     """The study's trials table, best observed and GP stable optimum (results.json) and
-    its plots (history.png, posterior_*.png), as written by ``satpose tune``."""
+    its plots (history.png, posterior_*.png), as written by ``satpose tune``, and the
+    samplers' comparison.png when the folder above the study has one."""
     sec = Section(f"Tuning results (study {study.name})")
     texts = []
     if run is not None and run.parent.name == "trials" and run.parent.parent == study:
@@ -237,7 +238,9 @@ def tuning_section(study: Path, run: Path | None = None) -> Section:
     sec.text = " ".join(texts)
     if (study / "trials.csv").is_file():
         sec.table = read_csv_table(study / "trials.csv", max_rows=500)
-    for p in [study / "history.png", *sorted(study.glob("posterior_*.png"))]:
+    # beside the study, the samplers' comparison of bench/bench_tune_study.py
+    comparison = study.parent / "comparison.png"
+    for p in [study / "history.png", *sorted(study.glob("posterior_*.png")), comparison]:
         if p.is_file():
             sec.images.append((f"tune_{p.stem}", p.read_bytes(), p.name))
     return sec

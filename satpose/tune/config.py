@@ -101,11 +101,16 @@ class TuneConfig(_Strict):
     objective: Objective = TrainObjective()
     sampler: SamplerConfig = SamplerConfig()
     study: StudyConfig = StudyConfig()
+    # the configuration a study is measured against (a value for every hyperparameter
+    # of the space), e.g. the preset's own: bench/bench_tune_study.py draws it as a line
+    baseline: dict[str, Any] | None = None
 
     @model_validator(mode="after")
     def _check(self) -> TuneConfig:
         if not self.space:
             raise ValueError("space: at least one hyperparameter is needed")
+        if self.baseline is not None and set(self.baseline) != set(self.space):
+            raise ValueError(f"baseline: needs exactly the space's keys {sorted(self.space)}")
         if self.objective.kind == "train":
             missing = [n for n, p in self.space.items() if not p.key]
             if missing:

@@ -75,6 +75,13 @@ def train_score_fn(obj: TrainObjective, space: dict[str, ParamSpec], data: Path)
     return score
 
 
+def with_steps(obj: TrainObjective, steps: int) -> TrainObjective:
+    """``obj`` with each trial's schedule ``steps`` long, validated at its end (a longer
+    budget than the study's, e.g. to retrain its optimum)."""
+    over = {**obj.overrides, "optim.steps": int(steps), "runtime.val_every_steps": int(steps)}
+    return obj.model_copy(update={"overrides": over})
+
+
 def python_score_fn(obj: PythonObjective) -> ScoreFn:
     """``module:function`` called as ``function(params, **kwargs)``."""
     module_name, sep, attr = obj.target.partition(":")

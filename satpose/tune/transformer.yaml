@@ -45,3 +45,5 @@ study:
   heartbeat_interval: 30
   grace_period: 120
   max_retry: 2
+# the quick preset's own values (what a run without tuning gets), measured beside the study
+baseline: {lr: 1.0e-3, dropout: 0.0, encoder: 1, decoder: 1}

@@ -337,6 +337,10 @@ def test_a_trial_run_finds_its_study_and_shows_the_optimum(tmp_path):
     sec = tuning_section(study, run)
     assert "trial 0003" in sec.text and "0.0012" in sec.text
     assert sec.table[0] == ("trial", "state", "optim.lr", "score")
+    assert not [n for n, _, _ in sec.images if "comparison" in n]
+    (tmp_path / "comparison.png").write_bytes(b"\x89PNG fake")  # the samplers compared
+    names = [n for n, _, _ in tuning_section(study, run).images]
+    assert names == ["tune_comparison"]
 
 
 def test_training_curves_leave_out_columns_without_a_finite_value():

@@ -1,0 +1,89 @@
+"""The samplers compared on one study's objective, and the tuned optimum against the default.
+
+Reads the study folders under --studies, named SAMPLER-sSEED (``satpose tune ... --out
+STUDIES/gp-ucb-s0``), prints each one's best validation score so far at trials 10, 20
+and 30 and the mean over seeds per sampler, and writes comparison.json and
+comparison.png (best so far against trial number; the default configuration's score at
+the same budget as a line, from bench_tune_budget.py's budget.json) into --out. With
+--tuned and --default (two ``satpose evaluate`` folders of the same test images) it
+adds the paired test of their per-image SPEED scores and rotation errors.
+
+    python bench/bench_tune_study.py --studies runs/tune-study --out runs/tune-compare \\
+        --budget runs/tune-budget/budget.json --tuned runs/eval-tuned --default runs/eval-default
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+from pathlib import Path
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--studies", type=Path, required=True)
+    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--budget", type=Path, help="bench_tune_budget.py's budget.json")
+    ap.add_argument("--tuned", type=Path, help="satpose evaluate folder of the tuned optimum")
+    ap.add_argument("--default", type=Path, help="satpose evaluate folder of the default")
+    args = ap.parse_args()
+
+    from satpose.metrics import read_per_image_csv
+    from satpose.tune.compare import (
+        CHECKPOINTS,
+        compare_studies,
+        paired_comparison,
+        plot_comparison,
+    )
+
+    found: dict[str, list[Path]] = {}
+    for d in sorted(args.studies.iterdir()):
+        m = re.fullmatch(r"(.+)-s(\d+)", d.name)
+        if m and (d / "trials.csv").is_file():
+            found.setdefault(m.group(1), []).append(d)
+    if not found:
+        raise SystemExit(f"{args.studies}: no SAMPLER-sSEED study folders with trials.csv")
+    result = compare_studies(found)
+    default = None
+    if args.budget is not None:
+        rows = json.loads(args.budget.read_text())
+        short = min(r["steps"] for r in rows)
+        default = next((r["score"] for r in rows if r["point"] == 0 and r["steps"] == short), None)
+    head = " ".join(f"{'@' + str(n):>8}" for n in CHECKPOINTS)
+    print(f"{'sampler':10} {'study':14} {'trials':>6} {head}")
+    for name, r in result.items():
+        for study, curve in zip(r["studies"], r["curves"], strict=True):
+            cells = " ".join(
+                f"{curve[n - 1]:8.4f}" if len(curve) >= n else " " * 8 for n in CHECKPOINTS
+            )
+            print(f"{name:10} {study:14} {len(curve):6d} {cells}")
+        means = " ".join(
+            f"{r['at'][str(n)]['mean']:8.4f}" if r["at"][str(n)]["mean"] is not None else " " * 8
+            for n in CHECKPOINTS
+        )
+        print(f"{name:10} {'mean':14} {'':6} {means}")
+    if default is not None:
+        print(f"default configuration at the same budget: {default:.4f}")
+    out = {"samplers": result, "default_score": default}
+    if args.tuned is not None and args.default is not None:
+        new = read_per_image_csv(args.tuned / "per_image.csv")
+        base = read_per_image_csv(args.default / "per_image.csv")
+        out["optimum_vs_default"] = {
+            c: paired_comparison(new, base, c) for c in ("score_speed", "e_rot_deg", "e_t_rel")
+        }
+        for c, p in out["optimum_vs_default"].items():
+            print(
+                f"{c}: tuned mean {p['new_mean']:.4f} / median {p['new_median']:.4f}, default "
+                f"{p['base_mean']:.4f} / {p['base_median']:.4f}; tuned - default mean "
+                f"{p['mean_difference']:+.4f}, median {p['median_difference']:+.4f} over {p['n']} "
+                f"images; paired t-test p = {p['p_ttest']:.3g}, Wilcoxon p = {p['p_wilcoxon']:.3g}"
+            )
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "comparison.json").write_text(json.dumps(out, indent=1) + "\n")
+    plot_comparison(result, args.out / "comparison.png", default)
+    print(f"wrote {args.out / 'comparison.json'} and comparison.png")
+
+
+if __name__ == "__main__":
+    main()

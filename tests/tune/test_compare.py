@@ -1,0 +1,77 @@
+"""Samplers compared: best-so-far curves from trials.csv, their read-offs, the figure,
+and the paired test of two evaluations (hand-computed values)."""
+
+from __future__ import annotations
+
+import csv
+import math
+
+import numpy as np
+import pytest
+
+from satpose.tune.compare import (
+    best_so_far,
+    compare_studies,
+    paired_comparison,
+    plot_comparison,
+    study_scores,
+)
+
+
+def _study(folder, scores, states=None):
+    folder.mkdir(parents=True)
+    states = states or ["complete"] * len(scores)
+    with (folder / "trials.csv").open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=["trial", "state", "lr", "score"])
+        w.writeheader()
+        # written out of order: the reader sorts by trial number
+        for i in reversed(range(len(scores))):
+            w.writerow({"trial": i, "state": states[i], "lr": 0.1, "score": scores[i]})
+    return folder
+
+
+def test_best_so_far_skips_failed_trials() -> None:
+    got = best_so_far([math.nan, 3.0, 4.0, math.nan, 1.0, 2.0])
+    assert np.isnan(got[0])
+    assert got[1:].tolist() == [3.0, 3.0, 3.0, 1.0, 1.0]
+    assert best_so_far([]).size == 0
+
+
+def test_study_scores_and_read_offs(tmp_path) -> None:
+    a = _study(tmp_path / "gp-ucb-s0", [5.0] * 9 + [4.0] + [3.0] * 10 + [2.0] * 10)
+    b = _study(
+        tmp_path / "gp-ucb-s1",
+        [6.0, "", 1.5] + [7.0] * 17,
+        states=["complete", "fail", "complete"] + ["complete"] * 17,
+    )
+    assert study_scores(b)[:3][0] == 6.0 and math.isnan(study_scores(b)[1])
+    r = compare_studies({"gp-ucb": [a, b]})["gp-ucb"]
+    assert r["studies"] == ["gp-ucb-s0", "gp-ucb-s1"]
+    assert r["at"]["10"] == {"per_seed": [4.0, 1.5], "mean": 2.75}
+    assert r["at"]["20"] == {"per_seed": [3.0, 1.5], "mean": 2.25}
+    assert r["at"]["30"] == {"per_seed": [2.0], "mean": 2.0}  # the second has 20 trials
+    plot_comparison({"gp-ucb": r}, tmp_path / "c.png", default=3.5)
+    assert (tmp_path / "c.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_paired_comparison_hand_computed() -> None:
+    base = [{"filename": f"i{k}", "e": v} for k, v in enumerate([1.0, 2.0, 3.0, 4.0])]
+    new = [{"filename": f"i{k}", "e": v} for k, v in enumerate([0.5, 2.75, 1.0, 3.0])]
+    new.append({"filename": "only-new", "e": 100.0})  # not in base: left out
+    p = paired_comparison(new, base, "e")
+    d = np.array([-0.5, 0.75, -2.0, -1.0])
+    assert p["n"] == 4 and p["mean_difference"] == pytest.approx(-0.6875)
+    assert p["median_difference"] == pytest.approx(-0.75)
+    assert p["new_mean"] == pytest.approx(1.8125) and p["base_median"] == pytest.approx(2.5)
+    # t = mean(d) / (sd(d) / sqrt(n)), two-sided, n - 1 degrees of freedom
+    from scipy.stats import t as student
+
+    tval = d.mean() / (d.std(ddof=1) / 2.0)
+    assert p["p_ttest"] == pytest.approx(2 * student.sf(abs(tval), 3))
+    # Wilcoxon, exact: the ranks of |d| are 1, 2, 4, 3, W+ = 2 (the one positive); of the
+    # 16 equally likely sign patterns 3 have W+ <= 2 ({}, {1}, {2}): p = 2 x 3 / 16
+    assert p["p_wilcoxon"] == pytest.approx(0.375)
+    same = paired_comparison(base, base, "e")
+    assert same["p_ttest"] == 1.0 and same["p_wilcoxon"] == 1.0 and same["mean_difference"] == 0
+    with pytest.raises(ValueError, match="in common"):
+        paired_comparison(new[-1:], base, "e")
