@@ -1,15 +1,16 @@
-"""The samplers compared on one study's objective, and the tuned optimum against the default.
+"""The samplers compared on one study's objective, and the tuned optimum against the baseline.
 
 Reads the study folders under --studies, named SAMPLER-sSEED (``satpose tune ... --out
 STUDIES/gp-ucb-s0``), prints each one's best validation score so far at trials 10, 20
 and 30 and the mean over seeds per sampler, and writes comparison.json and
-comparison.png (best so far against trial number; the default configuration's score at
-the same budget as a line, from bench_tune_budget.py's budget.json) into --out. With
---tuned and --default (two ``satpose evaluate`` folders of the same test images) it
-adds the paired test of their per-image SPEED scores and rotation errors.
+comparison.png (best so far against trial number; the baseline configuration's score
+at the same budget as a line) into --out. With --budget (bench_tune_budget.py's
+budget.json) it adds the budget check's rank correlation; with --optimum (the folder of
+bench_tune_optimum.py) the paired test of the retrained optimum's and baseline's
+per-image errors on the same test images.
 
     python bench/bench_tune_study.py --studies runs/tune-study --out runs/tune-compare \\
-        --budget runs/tune-budget/budget.json --tuned runs/eval-tuned --default runs/eval-default
+        --budget runs/tune-budget/budget.json --optimum runs/tune-optimum
 """
 
 from __future__ import annotations
@@ -20,13 +21,34 @@ import re
 from pathlib import Path
 
 
+def budget_check(rows: list[dict]) -> dict:
+    """bench_tune_budget.py's rows: the budgets, the baseline's (point 0) score at the
+    short one, and Spearman's rank correlation over the points that have both."""
+    from scipy.stats import spearmanr
+
+    steps = sorted({r["steps"] for r in rows})
+    by = {(r["point"], r["steps"]): r["score"] for r in rows}
+    pts = sorted({p for p, _ in by if all((p, b) in by for b in steps)})
+    rho = p = None
+    if len(steps) == 2 and len(pts) >= 3:
+        res = spearmanr([by[(q, steps[0])] for q in pts], [by[(q, steps[1])] for q in pts])
+        rho, p = float(res.statistic), float(res.pvalue)
+    return {
+        "steps": steps,
+        "n_points": len(pts),
+        "rows": rows,
+        "baseline_score": by.get((0, steps[0])) if steps else None,
+        "spearman": rho,
+        "spearman_p": p,
+    }
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--studies", type=Path, required=True)
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--budget", type=Path, help="bench_tune_budget.py's budget.json")
-    ap.add_argument("--tuned", type=Path, help="satpose evaluate folder of the tuned optimum")
-    ap.add_argument("--default", type=Path, help="satpose evaluate folder of the default")
+    ap.add_argument("--optimum", type=Path, help="bench_tune_optimum.py's --out folder")
     args = ap.parse_args()
 
     from satpose.metrics import read_per_image_csv
@@ -45,11 +67,10 @@ def main() -> None:
     if not found:
         raise SystemExit(f"{args.studies}: no SAMPLER-sSEED study folders with trials.csv")
     result = compare_studies(found)
-    default = None
+    default, budget = None, None
     if args.budget is not None:
-        rows = json.loads(args.budget.read_text())
-        short = min(r["steps"] for r in rows)
-        default = next((r["score"] for r in rows if r["point"] == 0 and r["steps"] == short), None)
+        budget = budget_check(json.loads(args.budget.read_text()))
+        default = budget["baseline_score"]
     head = " ".join(f"{'@' + str(n):>8}" for n in CHECKPOINTS)
     print(f"{'sampler':10} {'study':14} {'trials':>6} {head}")
     for name, r in result.items():
@@ -65,10 +86,17 @@ def main() -> None:
         print(f"{name:10} {'mean':14} {'':6} {means}")
     if default is not None:
         print(f"default configuration at the same budget: {default:.4f}")
-    out = {"samplers": result, "default_score": default}
-    if args.tuned is not None and args.default is not None:
-        new = read_per_image_csv(args.tuned / "per_image.csv")
-        base = read_per_image_csv(args.default / "per_image.csv")
+    if budget is not None and budget["spearman"] is not None:
+        print(
+            f"budget check: {budget['n_points']} points at {budget['steps']} steps, Spearman "
+            f"{budget['spearman']:.3f} (p = {budget['spearman_p']:.3g})"
+        )
+    out = {"samplers": result, "default_score": default, "budget": budget}
+    if args.optimum is not None:
+        opt = json.loads((args.optimum / "optimum.json").read_text())
+        new = read_per_image_csv(args.optimum / "tuned-eval" / "per_image.csv")
+        base = read_per_image_csv(args.optimum / "baseline-eval" / "per_image.csv")
+        out["optimum"] = {k: opt[k] for k in ("steps", "study", "baseline", "tuned")}
         out["optimum_vs_default"] = {
             c: paired_comparison(new, base, c) for c in ("score_speed", "e_rot_deg", "e_t_rel")
         }

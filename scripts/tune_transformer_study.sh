@@ -47,5 +47,4 @@ wait
 "$py" bench/bench_tune_optimum.py --study "$work/studies/gp-ucb-s${seeds%% *}" \
   --data "$work/crops" --test "$work/test" --out "$work/optimum" --steps 1500
 "$py" bench/bench_tune_study.py --studies "$work/studies" --out "$work/compare" \
-  --budget "$work/budget/budget.json" --tuned "$work/optimum/tuned-eval" \
-  --default "$work/optimum/baseline-eval"
+  --budget "$work/budget/budget.json" --optimum "$work/optimum"
