@@ -192,6 +192,8 @@ def _shown(cmd: list[str]) -> str:
     cmd = [str(c) for c in cmd]
     if cmd[1:3] == ["-m", "satpose"]:
         return " ".join(["satpose", *cmd[3:]])
+    if cmd[0] == "bash":
+        return " ".join(cmd)
     return " ".join(["python", *cmd[1:]])
 
 
@@ -395,6 +397,57 @@ def _own_body(d: dict) -> list[str]:
     return out
 
 
+def _tune_commands(work: Path) -> list[list[str]]:
+    return [["bash", "scripts/tune_transformer_study.sh", str(work / "tune-transformer")]]
+
+
+def _tune_body(d: dict) -> list[str]:
+    """The samplers' best-so-far at trials 10/20/30, the budget check, the optimum's test."""
+    out = [
+        "Best validation SPEED score so far (lower is better) of `satpose tune transformer` "
+        "studies, 200 steps a trial, the same seeds for every sampler; per seed, then the "
+        "mean over seeds.",
+        "",
+        "| sampler | per seed @10 | @20 | @30 | mean @10 | @20 | @30 |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for name, r in (d.get("samplers") or {}).items():
+        at = r.get("at", {})
+        seeds = [", ".join(num(v, 4) for v in at[k]["per_seed"]) for k in ("10", "20", "30")]
+        means = [num(at[k]["mean"], 4) for k in ("10", "20", "30")]
+        out.append(f"| {name} | " + " | ".join(seeds + means) + " |")
+    if d.get("default_score") is not None:
+        out += ["", f"The baseline (the quick preset's values) at the same budget: "
+                f"{num(d['default_score'], 4)}."]  # fmt: skip
+    b = d.get("budget") or {}
+    if b.get("spearman") is not None:
+        out += [
+            "",
+            f"Budget check: {b['n_points']} configurations at {b['steps'][0]} and "
+            f"{b['steps'][1]} steps, Spearman rank correlation {num(b['spearman'], 3)} "
+            f"(p = {b['spearman_p']:.3g}).",
+        ]
+    opt, tests = d.get("optimum") or {}, d.get("optimum_vs_default") or {}
+    if tests:
+        out += [
+            "",
+            f"Retrained at {opt.get('steps')} steps and evaluated on the test images: the "
+            f"stable optimum of {opt.get('study')} {opt.get('tuned', {}).get('params')} "
+            f"against the baseline {opt.get('baseline', {}).get('params')}.",
+            "",
+            "| per image | tuned mean / median | baseline mean / median | difference of "
+            "means | paired t-test p | Wilcoxon p |",
+            "|---|---|---|---|---|---|",
+        ]
+        for c, t in tests.items():
+            out.append(
+                f"| {c} ({t['n']} images) | {num(t['new_mean'], 4)} / {num(t['new_median'], 4)} "
+                f"| {num(t['base_mean'], 4)} / {num(t['base_median'], 4)} | "
+                f"{t['mean_difference']:+.4f} | {t['p_ttest']:.3g} | {t['p_wilcoxon']:.3g} |"
+            )
+    return out
+
+
 SECTIONS: tuple[Section, ...] = (
     Section(
         "shipped",
@@ -464,6 +517,20 @@ SECTIONS: tuple[Section, ...] = (
         _own_commands,
         lambda work: work / "own-spacecraft.json",
         _own_body,
+    ),
+    Section(
+        "tune-transformer",
+        "GP-UCB against random search and TPE on the transformer study",
+        "tune-transformer.json",
+        "What `bench/bench_tune_study.py` writes at the end of "
+        "`bash scripts/tune_transformer_study.sh` (comparison.json): 8,000 160-px crops "
+        "and 500 test images rendered, GP-UCB, random search and TPE each with seeds 0 "
+        "and 1 (30 trials of about 65 s on one core), the budget check, and GP-UCB's "
+        "stable optimum and the baseline retrained at 1,500 steps and tested. About 2.5 "
+        "hours on 2 CPU cores.",
+        _tune_commands,
+        lambda work: work / "tune-transformer" / "compare" / "comparison.json",
+        _tune_body,
     ),
 )
 BY_NAME = {s.name: s for s in SECTIONS}

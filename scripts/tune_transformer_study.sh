@@ -5,14 +5,14 @@
 # time, one core each), checks that the trial budget ranks like a 4x longer one, retrains
 # the baseline and GP-UCB's stable optimum (seed 0) at 1,500 steps, evaluates both on the
 # test images and prints the comparison (written to WORK/compare).
-#   bash scripts/tune_transformer_study.sh            # everything, in runs/tune-transformer
+#   bash scripts/tune_transformer_study.sh [WORK]     # everything, in WORK (runs/tune-transformer)
 #   SEEDS="0" JOBS=1 bash scripts/tune_transformer_study.sh   # one seed, one process
 # Rerun to resume: renders and finished studies are kept, a study resumes its trials.
 # About 6 x 30 trials of a minute and a half of one core each, plus 45 minutes: on 2
 # cores about 2.5 hours.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-work=${WORK:-runs/tune-transformer}
+work=${1:-runs/tune-transformer}
 jobs=${JOBS:-2}
 seeds=${SEEDS:-0 1}
 trials=${TRIALS:-30}
