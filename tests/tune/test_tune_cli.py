@@ -263,3 +263,29 @@ def test_the_packaged_transformer_study_resolves_and_its_sampler_can_switch() ->
     assert with_options(cfg, sampler="gp-ucb").sampler == cfg.sampler
     res = _tune("transformer", "--print-config")
     assert res.exit_code == 0 and res.output == PACKAGED["transformer"].read_text()
+
+
+def test_a_baseline_names_the_space_and_with_steps_sets_the_schedule(tmp_path) -> None:
+    from satpose.tune import load_tune_config
+    from satpose.tune.config import PACKAGED
+    from satpose.tune.objective import with_steps
+
+    path = _write(tmp_path)
+    cfg = yaml.safe_load(path.read_text())
+    cfg["baseline"] = {"lr": 1e-3, "dropout": 0.0}  # no depth
+    path.write_text(yaml.safe_dump(cfg))
+    with pytest.raises(SatposeError, match=r"baseline: needs exactly the space's keys"):
+        load_tune_config(path)
+    obj = load_tune_config(PACKAGED["transformer"]).objective
+    longer = with_steps(obj, 1500)
+    assert longer.overrides["optim.steps"] == 1500 == longer.overrides["runtime.val_every_steps"]
+    assert obj.overrides["optim.steps"] == 200  # the study's own is left as it was
+    rest = {
+        k: v
+        for k, v in longer.overrides.items()
+        if k not in ("optim.steps", "runtime.val_every_steps")
+    }
+    assert (
+        rest == {k: v for k, v in obj.overrides.items() if k in rest}
+        and len(rest) == len(obj.overrides) - 2
+    )
