@@ -85,25 +85,25 @@ def main() -> None:
         )
         print(f"{name:10} {'mean':14} {'':6} {means}")
     if default is not None:
-        print(f"default configuration at the same budget: {default:.4f}")
+        print(f"baseline configuration at the same budget: {default:.4f}")
     if budget is not None and budget["spearman"] is not None:
         print(
             f"budget check: {budget['n_points']} points at {budget['steps']} steps, Spearman "
             f"{budget['spearman']:.3f} (p = {budget['spearman_p']:.3g})"
         )
-    out = {"samplers": result, "default_score": default, "budget": budget}
+    out = {"samplers": result, "baseline_score": default, "budget": budget}
     if args.optimum is not None:
         opt = json.loads((args.optimum / "optimum.json").read_text())
         new = read_per_image_csv(args.optimum / "tuned-eval" / "per_image.csv")
         base = read_per_image_csv(args.optimum / "baseline-eval" / "per_image.csv")
         out["optimum"] = {k: opt[k] for k in ("steps", "study", "baseline", "tuned")}
-        out["optimum_vs_default"] = {
+        out["optimum_vs_baseline"] = {
             c: paired_comparison(new, base, c) for c in ("score_speed", "e_rot_deg", "e_t_rel")
         }
-        for c, p in out["optimum_vs_default"].items():
+        for c, p in out["optimum_vs_baseline"].items():
             print(
-                f"{c}: tuned mean {p['new_mean']:.4f} / median {p['new_median']:.4f}, default "
-                f"{p['base_mean']:.4f} / {p['base_median']:.4f}; tuned - default mean "
+                f"{c}: tuned mean {p['new_mean']:.4f} / median {p['new_median']:.4f}, baseline "
+                f"{p['base_mean']:.4f} / {p['base_median']:.4f}; tuned - baseline mean "
                 f"{p['mean_difference']:+.4f}, median {p['median_difference']:+.4f} over {p['n']} "
                 f"images; paired t-test p = {p['p_ttest']:.3g}, Wilcoxon p = {p['p_wilcoxon']:.3g}"
             )

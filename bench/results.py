@@ -416,9 +416,9 @@ def _tune_body(d: dict) -> list[str]:
         seeds = [", ".join(num(v, 4) for v in at[k]["per_seed"]) for k in ("10", "20", "30")]
         means = [num(at[k]["mean"], 4) for k in ("10", "20", "30")]
         out.append(f"| {name} | " + " | ".join(seeds + means) + " |")
-    if d.get("default_score") is not None:
+    if d.get("baseline_score") is not None:
         out += ["", f"The baseline (the quick preset's values) at the same budget: "
-                f"{num(d['default_score'], 4)}."]  # fmt: skip
+                f"{num(d["baseline_score"], 4)}."]  # fmt: skip
     b = d.get("budget") or {}
     if b.get("spearman") is not None:
         out += [
@@ -427,7 +427,7 @@ def _tune_body(d: dict) -> list[str]:
             f"{b['steps'][1]} steps, Spearman rank correlation {num(b['spearman'], 3)} "
             f"(p = {b['spearman_p']:.3g}).",
         ]
-    opt, tests = d.get("optimum") or {}, d.get("optimum_vs_default") or {}
+    opt, tests = d.get("optimum") or {}, d.get("optimum_vs_baseline") or {}
     if tests:
         out += [
             "",

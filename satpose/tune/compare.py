@@ -57,7 +57,7 @@ def compare_studies(studies: Mapping[str, Sequence[Path]]) -> dict[str, Any]:
 
 def plot_comparison(result: Mapping[str, Any], path: Path, default: float | None = None) -> None:
     """Best-so-far score against trial number: one line per sampler and seed (a sampler
-    one colour), the default configuration's score as a dashed line."""
+    one colour), the baseline configuration's score as a dashed line."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -72,7 +72,7 @@ def plot_comparison(result: Mapping[str, Any], path: Path, default: float | None
             style = ("-", "--", ":", "-.")[j % 4]
             ax.plot(x, c, style, color=f"C{i}", label=f"{name} ({r['studies'][j]})")
     if default is not None:
-        ax.axhline(default, color="k", ls="--", lw=1, label="default configuration")
+        ax.axhline(default, color="k", ls="--", lw=1, label="baseline at the same budget")
     ax.set_xlabel("trial")
     ax.set_ylabel("best validation SPEED score so far")
     ax.grid(alpha=0.3)
