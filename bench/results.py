@@ -418,7 +418,7 @@ def _tune_body(d: dict) -> list[str]:
         out.append(f"| {name} | " + " | ".join(seeds + means) + " |")
     if d.get("baseline_score") is not None:
         out += ["", f"The baseline (the quick preset's values) at the same budget: "
-                f"{num(d["baseline_score"], 4)}."]  # fmt: skip
+                f"{num(d['baseline_score'], 4)}."]  # fmt: skip
     b = d.get("budget") or {}
     if b.get("spearman") is not None:
         out += [
