@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -282,3 +283,16 @@ def test_translation_detector_and_pose_loss() -> None:
     assert set(out) == {"t", "q", "total"}
     assert float(out["q"]) == pytest.approx(1.0)
     assert float(out["total"]) == pytest.approx(float(out["t"]) + 2.0)
+
+
+@pytest.mark.parametrize(
+    "path",
+    sorted((Path(__file__).resolve().parents[2] / "configs").rglob("*.yaml")),
+    ids=lambda p: f"{p.parent.name}/{p.name}",
+)
+def test_every_recipe_config_resolves_over_the_quick_preset(path) -> None:
+    """A mistyped key in a recipe's config is found here, not hours into the recipe."""
+    from satpose.config import resolve_config
+
+    cfg = resolve_config("quick", path, {})
+    assert cfg.to_dict()["model"]["pose"]["input_size"] in ([128, 128], [160, 160])
