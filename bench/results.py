@@ -525,9 +525,10 @@ SECTIONS: tuple[Section, ...] = (
         "What `bench/bench_tune_study.py` writes at the end of "
         "`bash scripts/tune_transformer_study.sh` (comparison.json): 8,000 160-px crops "
         "and 500 test images rendered, GP-UCB, random search and TPE each with seeds 0 "
-        "and 1 (30 trials of about 65 s on one core), the budget check, and GP-UCB's "
-        "stable optimum and the baseline retrained at 1,500 steps and tested. About 2.5 "
-        "hours on 2 CPU cores.",
+        "and 1 (30 trials each, 42 to 64 s a trial on average per study, on one core), "
+        "the budget check, and GP-UCB's stable optimum and the baseline retrained at 1,500 "
+        "steps and tested. Under 2 hours on 2 CPU cores (104 minutes measured, one study "
+        "per core).",
         _tune_commands,
         lambda work: work / "tune-transformer" / "compare" / "comparison.json",
         _tune_body,

@@ -8,8 +8,8 @@
 #   bash scripts/tune_transformer_study.sh [WORK]     # everything, in WORK (runs/tune-transformer)
 #   SEEDS="0" JOBS=1 bash scripts/tune_transformer_study.sh   # one seed, one process
 # Rerun to resume: renders and finished studies are kept, a study resumes its trials.
-# About 6 x 30 trials of a minute and a half of one core each, plus 45 minutes: on 2
-# cores about 2.5 hours.
+# 6 x 30 trials of about a minute of one core each (42 to 64 s on average per study),
+# then about 35 minutes of checks: under 2 hours on 2 cores (104 minutes measured).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 work=${1:-runs/tune-transformer}
