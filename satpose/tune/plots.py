@@ -32,9 +32,14 @@ def _fmt(v: Any) -> str:
 
 
 def trial_rows(study: optuna.Study, cfg: TuneConfig) -> list[dict[str, Any]]:
-    """One row per trial (surplus trials left out): number, state, parameters, score."""
+    """One row per trial (surplus trials left out): number, state, parameters, score;
+    a trial whose worker stopped (it went stale and was re-queued) says so."""
     rows = []
-    for t in study.get_trials(deepcopy=False):
+    trials = study.get_trials(deepcopy=False)
+    retried = {
+        t.system_attrs["failed_trial"]: t.number for t in trials if "failed_trial" in t.system_attrs
+    }
+    for t in trials:
         if t.user_attrs.get(SURPLUS):
             continue
         row: dict[str, Any] = {"trial": t.number, "state": t.state.name.lower()}
@@ -43,6 +48,8 @@ def trial_rows(study: optuna.Study, cfg: TuneConfig) -> list[dict[str, Any]]:
         row["value"] = "" if t.value is None else t.value
         row["seconds"] = "" if t.duration is None else round(t.duration.total_seconds(), 1)
         row["note"] = t.user_attrs.get(FAIL_REASON, "")
+        if not row["note"] and t.number in retried:
+            row["note"] = f"its worker stopped (no heartbeat); retried as trial {retried[t.number]}"
         if "failed_trial" in t.system_attrs:
             row["note"] = f"retry of trial {t.system_attrs['failed_trial']} {row['note']}".strip()
         rows.append(row)

@@ -75,3 +75,28 @@ def test_paired_comparison_hand_computed() -> None:
     assert same["p_ttest"] == 1.0 and same["p_wilcoxon"] == 1.0 and same["mean_difference"] == 0
     with pytest.raises(ValueError, match="in common"):
         paired_comparison(new[-1:], base, "e")
+
+
+def test_a_stale_trial_says_its_worker_stopped_and_names_its_retry() -> None:
+    import optuna
+
+    from satpose.tune.config import TuneConfig
+    from satpose.tune.plots import trial_rows
+    from satpose.tune.study import FAIL_REASON
+
+    cfg = TuneConfig.model_validate({"space": {"x": {"key": "optim.lr", "low": 0.0, "high": 1.0}}})
+    dist = {"x": optuna.distributions.FloatDistribution(0.0, 1.0)}
+    study = optuna.create_study()
+    fail = optuna.trial.TrialState.FAIL
+    study.add_trial(optuna.trial.create_trial(state=fail, params={"x": 0.5}, distributions=dist))
+    crashed = optuna.trial.create_trial(
+        state=fail, params={"x": 0.1}, distributions=dist, user_attrs={FAIL_REASON: "NaN score"}
+    )
+    study.add_trial(crashed)
+    retry = optuna.trial.create_trial(
+        value=0.2, params={"x": 0.5}, distributions=dist, system_attrs={"failed_trial": 0}
+    )
+    study.add_trial(retry)
+    notes = [r["note"] for r in trial_rows(study, cfg)]
+    assert notes[0] == "its worker stopped (no heartbeat); retried as trial 2"
+    assert notes[1] == "NaN score" and notes[2] == "retry of trial 0"
