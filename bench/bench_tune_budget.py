@@ -44,9 +44,8 @@ def main() -> None:
     ap.add_argument("--factor", type=int, default=4)
     args = ap.parse_args()
 
-    from scipy.stats import spearmanr
-
     from satpose.tune import load_tune_config
+    from satpose.tune.compare import budget_check
     from satpose.tune.config import PACKAGED
 
     cfg = load_tune_config(PACKAGED.get(args.config, Path(args.config)))
@@ -67,14 +66,13 @@ def main() -> None:
             saved.write_text(json.dumps(rows, indent=1))
             print(f"point {i} {params} at {steps} steps: score {s:.4f}", flush=True)
     by = {(r["point"], r["steps"]): r["score"] for r in rows}
-    pts = sorted({p for p, _ in by if all((p, b) in by for b in budgets)})
+    check = budget_check(rows)
     print(f"{'point':>5} " + " ".join(f"{b:>7} steps" for b in budgets))
-    for p in pts:
+    for p in sorted({p for p, _ in by if all((p, b) in by for b in budgets)}):
         print(f"{p:>5} " + " ".join(f"{by[(p, b)]:13.4f}" for b in budgets))
-    if len(pts) >= 3:
-        short_s, long_s = ([by[(p, b)] for p in pts] for b in budgets)
-        rho, pval = spearmanr(short_s, long_s)
-        print(f"Spearman rank correlation over {len(pts)} points: {rho:.3f} (p = {pval:.3f})")
+    if check["spearman"] is not None:
+        rho, pval, n = check["spearman"], check["spearman_p"], check["n_points"]
+        print(f"Spearman rank correlation over {n} points: {rho:.3f} (p = {pval:.3f})")
 
 
 if __name__ == "__main__":

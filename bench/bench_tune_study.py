@@ -21,28 +21,6 @@ import re
 from pathlib import Path
 
 
-def budget_check(rows: list[dict]) -> dict:
-    """bench_tune_budget.py's rows: the budgets, the baseline's (point 0) score at the
-    short one, and Spearman's rank correlation over the points that have both."""
-    from scipy.stats import spearmanr
-
-    steps = sorted({r["steps"] for r in rows})
-    by = {(r["point"], r["steps"]): r["score"] for r in rows}
-    pts = sorted({p for p, _ in by if all((p, b) in by for b in steps)})
-    rho = p = None
-    if len(steps) == 2 and len(pts) >= 3:
-        res = spearmanr([by[(q, steps[0])] for q in pts], [by[(q, steps[1])] for q in pts])
-        rho, p = float(res.statistic), float(res.pvalue)
-    return {
-        "steps": steps,
-        "n_points": len(pts),
-        "rows": rows,
-        "baseline_score": by.get((0, steps[0])) if steps else None,
-        "spearman": rho,
-        "spearman_p": p,
-    }
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--studies", type=Path, required=True)
@@ -54,6 +32,7 @@ def main() -> None:
     from satpose.metrics import read_per_image_csv
     from satpose.tune.compare import (
         CHECKPOINTS,
+        budget_check,
         compare_studies,
         paired_comparison,
         plot_comparison,
@@ -67,10 +46,10 @@ def main() -> None:
     if not found:
         raise SystemExit(f"{args.studies}: no SAMPLER-sSEED study folders with trials.csv")
     result = compare_studies(found)
-    default, budget = None, None
+    baseline, budget = None, None
     if args.budget is not None:
         budget = budget_check(json.loads(args.budget.read_text()))
-        default = budget["baseline_score"]
+        baseline = budget["baseline_score"]
     head = " ".join(f"{'@' + str(n):>8}" for n in CHECKPOINTS)
     print(f"{'sampler':10} {'study':14} {'trials':>6} {head}")
     for name, r in result.items():
@@ -84,14 +63,14 @@ def main() -> None:
             for n in CHECKPOINTS
         )
         print(f"{name:10} {'mean':14} {'':6} {means}")
-    if default is not None:
-        print(f"baseline configuration at the same budget: {default:.4f}")
+    if baseline is not None:
+        print(f"baseline configuration at the same budget: {baseline:.4f}")
     if budget is not None and budget["spearman"] is not None:
         print(
             f"budget check: {budget['n_points']} points at {budget['steps']} steps, Spearman "
             f"{budget['spearman']:.3f} (p = {budget['spearman_p']:.3g})"
         )
-    out = {"samplers": result, "baseline_score": default, "budget": budget}
+    out = {"samplers": result, "baseline_score": baseline, "budget": budget}
     if args.optimum is not None:
         opt = json.loads((args.optimum / "optimum.json").read_text())
         new = read_per_image_csv(args.optimum / "tuned-eval" / "per_image.csv")
@@ -109,7 +88,7 @@ def main() -> None:
             )
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "comparison.json").write_text(json.dumps(out, indent=1) + "\n")
-    plot_comparison(result, args.out / "comparison.png", default)
+    plot_comparison(result, args.out / "comparison.png", baseline)
     print(f"wrote {args.out / 'comparison.json'} and comparison.png")
 
 

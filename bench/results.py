@@ -527,7 +527,8 @@ SECTIONS: tuple[Section, ...] = (
         "and 500 test images rendered, GP-UCB, random search and TPE each with seeds 0 "
         "and 1 (30 trials each, 42 to 64 s a trial on average per study, on one core), "
         "the budget check, and GP-UCB's stable optimum and the baseline retrained at 1,500 "
-        "steps and tested. Under 2 hours on 2 CPU cores (104 minutes measured, one study "
+        "steps and tested. Under 2 hours on 2 CPU cores (measured: 2 minutes of rendering, "
+        "then 104 from the first trial to the comparison, one study "
         "per core).",
         _tune_commands,
         lambda work: work / "tune-transformer" / "compare" / "comparison.json",

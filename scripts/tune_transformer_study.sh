@@ -9,7 +9,8 @@
 #   SEEDS="0" JOBS=1 bash scripts/tune_transformer_study.sh   # one seed, one process
 # Rerun to resume: renders and finished studies are kept, a study resumes its trials.
 # 6 x 30 trials of about a minute of one core each (42 to 64 s on average per study),
-# then about 35 minutes of checks: under 2 hours on 2 cores (104 minutes measured).
+# then about 33 minutes of checks: under 2 hours on 2 cores (measured: 2 minutes of
+# rendering, then 104 from the first trial to the comparison).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 work=${1:-runs/tune-transformer}

@@ -1,9 +1,11 @@
 """Samplers compared on one objective: best-so-far curves of several studies (one per
 sampler and seed, each a ``satpose tune`` folder), their figure, and the paired test of
-two evaluations of the same test images (the tuned optimum against the default).
+two evaluations of the same test images (the tuned optimum against the baseline), and
+the budget check's rank correlation.
 
-Pure functions over the files ``satpose tune`` and ``satpose evaluate`` write
-(``trials.csv``, ``per_image.csv``); ``bench/bench_tune_study.py`` is the command.
+Pure functions over the files ``satpose tune``, ``satpose evaluate`` and
+``bench/bench_tune_budget.py`` write (``trials.csv``, ``per_image.csv``,
+``budget.json``); ``bench/bench_tune_study.py`` is the command.
 """
 
 from __future__ import annotations
@@ -110,4 +112,27 @@ def paired_comparison(
         "median_difference": float(np.median(d)),
         "p_ttest": 1.0 if same else float(stats.ttest_rel(x, y).pvalue),
         "p_wilcoxon": 1.0 if same else float(stats.wilcoxon(x, y).pvalue),
+    }
+
+
+def budget_check(rows: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """bench/bench_tune_budget.py's rows (point, params, steps, score): the budgets, the
+    baseline's (point 0) score at the short one, and Spearman's rank correlation (SciPy)
+    over the points scored at both."""
+    from scipy.stats import spearmanr
+
+    steps = sorted({r["steps"] for r in rows})
+    by = {(r["point"], r["steps"]): r["score"] for r in rows}
+    pts = sorted({p for p, _ in by if all((p, b) in by for b in steps)})
+    rho = p = None
+    if len(steps) == 2 and len(pts) >= 3:
+        res = spearmanr([by[(q, steps[0])] for q in pts], [by[(q, steps[1])] for q in pts])
+        rho, p = float(res.statistic), float(res.pvalue)
+    return {
+        "steps": steps,
+        "n_points": len(pts),
+        "rows": list(rows),
+        "baseline_score": by.get((0, steps[0])) if steps else None,
+        "spearman": rho,
+        "spearman_p": p,
     }

@@ -24,7 +24,7 @@ from satpose.tune.posterior import (
     stable_optimum,
     value_to_score,
 )
-from satpose.tune.study import FAIL_REASON, SCORE, SURPLUS
+from satpose.tune.study import FAIL_REASON, SCORE, SURPLUS, retries
 
 
 def _fmt(v: Any) -> str:
@@ -36,9 +36,9 @@ def trial_rows(study: optuna.Study, cfg: TuneConfig) -> list[dict[str, Any]]:
     a trial whose worker stopped (it went stale and was re-queued) says so."""
     rows = []
     trials = study.get_trials(deepcopy=False)
-    retried = {
-        t.system_attrs["failed_trial"]: t.number for t in trials if "failed_trial" in t.system_attrs
-    }
+    # derived here: Optuna fails a stale trial before satpose could give it a reason, and
+    # a finished trial's attributes can no longer be set
+    retried = retries(trials)
     for t in trials:
         if t.user_attrs.get(SURPLUS):
             continue

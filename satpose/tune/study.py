@@ -211,11 +211,22 @@ def _make_worker_sampler(cfg: TuneConfig, seed: int | None) -> BaseSampler:
     return WorkerSampler(lambda s: make_sampler(cfg.sampler.name, s, **cfg.sampler.options), seed)
 
 
+def retries(trials: list[FrozenTrial]) -> dict[int, int]:
+    """Each stale trial that was re-queued, by number, and the number of the trial that
+    re-ran it (the last entry of Optuna's ``retry_history``, which names the trial
+    retried directly; ``failed_trial`` names the first of a chain)."""
+    return {
+        t.system_attrs["retry_history"][-1]: t.number
+        for t in trials
+        if t.system_attrs.get("retry_history")
+    }
+
+
 def progress(trials: list[FrozenTrial], before: int | None = None) -> tuple[int, int, int]:
     """(finished, running, waiting) logical trials, optionally only those numbered below
     ``before``. A stale trial that was re-queued, a surplus trial and an interrupted one
     do not count: the re-queued copy, or a new trial, takes their place."""
-    retried = {n for t in trials for n in t.system_attrs.get("retry_history", [])}
+    retried = retries(trials)
     finished = running = waiting = 0
     for t in trials:
         if before is not None and t.number >= before:

@@ -34,7 +34,7 @@ objective:
     runtime.checkpoint_every: 100
     runtime.fine_tune_p: 1.0
     runtime.threads: 1
-  minutes: 10             # a cap far above the 400 steps' time: the steps set the budget
+  minutes: 10             # a guard far above the 200 steps' time: the steps set the budget
 sampler:
   name: gp-ucb            # gp-ucb (the paper's GP + UCB), gp-ei, tpe, random
   seed: 0

@@ -93,10 +93,25 @@ def test_a_stale_trial_says_its_worker_stopped_and_names_its_retry() -> None:
         state=fail, params={"x": 0.1}, distributions=dist, user_attrs={FAIL_REASON: "NaN score"}
     )
     study.add_trial(crashed)
+    attrs = {"failed_trial": 0, "retry_history": [0]}  # as Optuna's retry callback sets them
     retry = optuna.trial.create_trial(
-        value=0.2, params={"x": 0.5}, distributions=dist, system_attrs={"failed_trial": 0}
+        value=0.2, params={"x": 0.5}, distributions=dist, system_attrs=attrs
     )
     study.add_trial(retry)
     notes = [r["note"] for r in trial_rows(study, cfg)]
     assert notes[0] == "its worker stopped (no heartbeat); retried as trial 2"
     assert notes[1] == "NaN score" and notes[2] == "retry of trial 0"
+
+
+def test_budget_check_ranks_the_points_scored_at_both_budgets() -> None:
+    from satpose.tune.compare import budget_check
+
+    short = [1.0, 2.0, 3.0, 4.0]
+    long = [0.5, 0.7, 0.6, 0.9]  # ranks 1, 3, 2, 4: d^2 sums to 2, rho = 1 - 6 x 2 / 60
+    rows = [{"point": i, "params": {}, "steps": 200, "score": v} for i, v in enumerate(short)]
+    rows += [{"point": i, "params": {}, "steps": 800, "score": v} for i, v in enumerate(long)]
+    rows.append({"point": 4, "params": {}, "steps": 200, "score": 9.0})  # no long run
+    r = budget_check(rows)
+    assert r["steps"] == [200, 800] and r["n_points"] == 4 and r["baseline_score"] == 1.0
+    assert r["spearman"] == pytest.approx(0.8)
+    assert budget_check(rows[:2] + rows[4:6])["spearman"] is None  # 2 points: too few
