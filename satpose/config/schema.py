@@ -44,6 +44,8 @@ class AugmentConfig(_Strict):
     # the spacecraft composited over a background of data.backgrounds (by its mask)
     background_p: float = Field(0.0, ge=0.0, le=1.0)
     max_rotate_deg: float = Field(180.0, ge=0.0, le=180.0)
+    # style randomisation: intensities through a random (often non-monotone) tone curve
+    style_p: float = Field(0.0, ge=0.0, le=1.0)
 
 
 class DataConfig(_Strict):

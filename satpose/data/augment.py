@@ -227,6 +227,26 @@ def random_in_plane_rotation(
     )
 
 
+def random_tone_curve(
+    img: np.ndarray, rng: np.random.Generator, points: int = 4, monotone_p: float = 0.5
+) -> np.ndarray:
+    """Style randomisation of a gray image in [0, 1]: intensities remapped by a random
+    piecewise-linear curve through (0, a), ``points`` interior knots and (1, b), each
+    value uniform in [0, 1]; with probability ``monotone_p`` the values are sorted (a
+    random monotone curve: another exposure and material brightness), else left as
+    drawn (dark foil can turn bright and back), so shape, not brightness, is what stays.
+
+    Written here because no augmentation library offers a non-monotone random curve
+    (kornia's and albumentations' tone curves are monotone S-curves)."""
+    xs = np.linspace(0.0, 1.0, points + 2)
+    ys = rng.random(points + 2)
+    if rng.random() < monotone_p:
+        ys = np.sort(ys)
+        if rng.random() < 0.5:
+            ys = ys[::-1]
+    return np.interp(img, xs, ys).astype(np.float32)
+
+
 def photometric(
     img: np.ndarray, rng: np.random.Generator, cfg: PhotometricConfig | None = None
 ) -> np.ndarray:

@@ -73,7 +73,8 @@ def augment_crop(img_u8: np.ndarray, aug: AugmentConfig, rng: np.random.Generato
 
     The paper's blur (sigma ``blur_sigma``) and white noise (variance ``noise_var``)
     with probability ``blur_noise_p``; photometric domain-gap augmentations from
-    :mod:`satpose.data.augment` with probability ``photometric_p``.
+    :mod:`satpose.data.augment` with probability ``photometric_p``; a random tone curve
+    (style randomisation) with probability ``style_p``.
     """
     x = to_float(img_u8)
     if not aug.enabled:
@@ -82,6 +83,10 @@ def augment_crop(img_u8: np.ndarray, aug: AugmentConfig, rng: np.random.Generato
         from satpose.data.augment import photometric
 
         x = np.asarray(photometric(x, rng), dtype=np.float32)
+    if aug.style_p > 0 and rng.random() < aug.style_p:
+        from satpose.data.augment import random_tone_curve
+
+        x = random_tone_curve(x, rng)
     if aug.blur_noise_p > 0 and rng.random() < aug.blur_noise_p:
         x = gaussian_blur(x, aug.blur_sigma)
         x = add_white_noise(x, aug.noise_var, rng)

@@ -168,3 +168,46 @@ def test_numpy_photometric_is_seeded_by_rng() -> None:
     c = photometric(img, np.random.default_rng(4), cfg)
     assert a.shape == img.shape and a.dtype == np.float32
     assert np.array_equal(a, b) and not np.array_equal(a, c)
+
+
+def test_random_tone_curve_is_piecewise_linear_through_its_knots():
+    from satpose.data.augment import random_tone_curve
+
+    img = np.linspace(0.0, 1.0, 11, dtype=np.float32)[None]  # knots at 0, 0.2, ... 1
+    draws = np.random.default_rng(3)
+    ys = draws.random(6)  # what the curve draws first: its six knot values
+    monotone = draws.random() < 0.5
+    out = random_tone_curve(img, np.random.default_rng(3), points=4)
+    if monotone:  # sorted, maybe reversed: then only the set of knot values is kept
+        assert sorted(out[0, ::2].tolist()) == pytest.approx(sorted(ys.tolist()))
+    else:
+        np.testing.assert_allclose(out[0, ::2], ys, rtol=1e-6)
+    # between knots the curve is the midpoint of its neighbours
+    np.testing.assert_allclose(out[0, 1::2], (out[0, :-1:2] + out[0, 2::2]) / 2, atol=1e-6)
+    assert out.dtype == np.float32 and out.min() >= 0.0 and out.max() <= 1.0
+
+
+def test_random_tone_curve_monotone_when_asked():
+    from satpose.data.augment import random_tone_curve
+
+    img = np.linspace(0.0, 1.0, 200, dtype=np.float32)[None]
+    for seed in range(20):
+        d = np.diff(random_tone_curve(img, np.random.default_rng(seed), monotone_p=1.0)[0])
+        assert (d >= -1e-7).all() or (d <= 1e-7).all()
+    flips = [random_tone_curve(img, np.random.default_rng(s), monotone_p=0.0)[0] for s in range(20)]
+    assert any(np.diff(np.sign(np.diff(f))).any() for f in flips)  # some are not monotone
+
+
+def test_style_p_applies_the_curve_to_training_crops():
+    from satpose.config.schema import AugmentConfig
+    from satpose.training.torch_data import augment_crop
+
+    img = np.tile(np.arange(64, dtype=np.uint8) * 4, (64, 1))
+    plain = AugmentConfig(photometric_p=0.0, blur_noise_p=0.0)
+    styled = AugmentConfig(photometric_p=0.0, blur_noise_p=0.0, style_p=1.0)
+    a = augment_crop(img, plain, np.random.default_rng(0))
+    b = augment_crop(img, styled, np.random.default_rng(0))
+    np.testing.assert_allclose(a, img / 255.0, atol=1e-6)
+    assert np.abs(a - b).max() > 0.05
+    with pytest.raises(ValueError):
+        AugmentConfig(style_p=1.5)
