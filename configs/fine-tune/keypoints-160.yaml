@@ -2,10 +2,8 @@
 # stage 1: from a shipped model's weights (--weights tango-quick), the backbone and the
 # keypoint head trained on 160-px crops cut from renders of the new object (satpose
 # render --cut-from); the head's last layer starts afresh when the keypoint count
-# differs. 10,000 steps of 32 at 2e-3 (about 75 minutes on one CPU core: a new object's
-# keypoints are new semantics, learnt at the rate Tango's were from random weights; at
-# 1e-3 over 6,000 steps the relay's stayed near 14-19 px of 160); the transformer head
-# is left for stage 2. Merged over the quick preset with --config.
+# differs. 6,000 steps of 32 at 1e-3 (about an hour on one CPU core); the transformer
+# head is left for stage 2. Merged over the quick preset with --config.
 data:
   batch_size: 32
   workers: 1
@@ -17,8 +15,8 @@ model:
     heads: [transformer, keypoints]
     input_size: [160, 160]
 optim:
-  lr: 2.0e-3
-  steps: 10000
+  lr: 1.0e-3
+  steps: 6000
   warmup_fraction: 0.02
   min_lr_ratio: 0.02
   freeze: [transformer]

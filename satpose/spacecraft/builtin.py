@@ -48,12 +48,12 @@ def _relay() -> Spacecraft:
     return Spacecraft(
         name="relay",
         keypoints=relay_keypoints(),
-        centre=np.array([-0.197, 0.535, 0.575]),
-        span=1.106,
-        bounding_radius=1.585,
+        centre=np.array([0.0, 1.05, 0.5]),
+        span=1.55,
+        bounding_radius=2.66,
         edges=RELAY_EDGES,
         mesh="builtin:relay",
-        extent=(1.3136, 1.83, 1.15),
+        extent=(1.0, 3.007, 1.706),
     )
 
 
@@ -66,7 +66,7 @@ BUILTIN: dict[str, BuiltinEntry] = {
     "relay": BuiltinEntry(
         _relay,
         "satpose.render.relay_mesh:relay_mesh",
-        "a relay satellite: box bus, a tilted solar wing, a dish, a whip (12 keypoints)",
+        "a relay satellite: hexagonal bus, one solar wing on a boom, a dish (12 keypoints)",
     ),
 }
 
