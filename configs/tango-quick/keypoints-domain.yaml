@@ -4,7 +4,9 @@
 # the spacecraft composited over other backgrounds on half the crops (by their masks),
 # random tone curves (style randomisation) on 30 %, in-plane warps on all; the
 # transformer head kept as it is (its own stage follows: transformer-160.yaml).
-# 5,000 steps of 32 at 5e-4 (about 35 minutes on one CPU core).
+# 5,000 steps of 32 at 5e-4 (52 minutes measured on one CPU core beside other jobs).
+# Its validation crops are of the trained looks, where the start is already good: the
+# run kept the start (docs/training.md); give data.val_data crops of the looks to gain.
 #
 #   satpose train CROPS --config configs/tango-quick/keypoints-domain.yaml \
 #       --weights tango-quick --set data.backgrounds=BACKGROUNDS --out RUN
