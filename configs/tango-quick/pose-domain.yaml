@@ -12,7 +12,7 @@ data:
   val_fraction: 0.025
   max_val_images: 500
   augment:
-    rotate_p: 0.0  # the transformer is trained: no warps of the crops
+    rotate_p: 0.0  # as measured (warps of the transformer's targets came later)
     photometric_p: 0.5
     background_p: 0.5
 model:

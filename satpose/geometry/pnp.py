@@ -211,6 +211,21 @@ def _starts(obj, img, camera: Camera, ransac_px: float, need: int, prior) -> lis
     return starts
 
 
+def refine_pose(
+    uv: np.ndarray, points: np.ndarray, camera: Camera, q: np.ndarray, r: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The pose ``(q, r)`` refined by Levenberg-Marquardt (OpenCV's) to put every one
+    of ``points (K, 3)`` nearest its pixel ``uv (K, 2)``; no outliers are expected."""
+    rvec, tvec = _refine(
+        np.asarray(points, dtype=np.float64).reshape(-1, 3),
+        np.asarray(uv, dtype=np.float64).reshape(-1, 2),
+        camera,
+        _to_rvec(q),
+        np.asarray(r, dtype=np.float64).reshape(3, 1),
+    )
+    return _to_pose(rvec, tvec)
+
+
 def solve_pnp(
     uv: np.ndarray,
     points: np.ndarray,
@@ -283,4 +298,4 @@ def solve_pnp(
     return best
 
 
-__all__ = ["MIN_POINTS", "PnPResult", "reprojection_rms", "solve_pnp"]
+__all__ = ["MIN_POINTS", "PnPResult", "refine_pose", "reprojection_rms", "solve_pnp"]

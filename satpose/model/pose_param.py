@@ -118,6 +118,30 @@ def encode_pose(
     return encode_translation(r2, crop, camera), egocentric_to_allocentric(q, r2)
 
 
+def warp_targets(
+    t_param: np.ndarray, q_param: np.ndarray, affine: np.ndarray, side: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """The targets ``(t_param (3,), q_param (4,))`` of a square crop of ``side`` pixels
+    after the crop is warped by the similarity ``affine`` (2x3, crop pixels, as
+    ``cv2.warpAffine`` takes it): the origin's offset follows the warp, ``log_s`` falls
+    by the log of its zoom and the allocentric attitude turns about the optical axis by
+    its angle (``q' = q_z(psi) * q``; image axes x right, y down, as the camera's).
+
+    Exact where the body origin lies on the optical axis; elsewhere the turn is about
+    the crop's centre, not the origin's ray, so the view is off by the ray's tilt
+    (tests/test_pose_param.py measures it). Written here because the targets are
+    satpose's own crop-relative parametrisation."""
+    m = np.asarray(affine, dtype=np.float64)
+    t = np.asarray(t_param, dtype=np.float64).reshape(3)
+    zoom, psi = float(np.hypot(m[0, 0], m[1, 0])), float(np.arctan2(m[1, 0], m[0, 0]))
+    c = (side - 1) / 2.0
+    origin = m[:, :2] @ (c + t[:2] * side) + m[:, 2]
+    t2 = np.array([*(origin - c) / side, t[2] - np.log(zoom)])
+    turn = np.array([[np.cos(psi / 2), 0.0, 0.0, np.sin(psi / 2)]])
+    q2 = canonical(multiply(turn, normalize(np.asarray(q_param, dtype=np.float64)[None])))
+    return t2, q2[0]
+
+
 def decode_pose(
     t_param: np.ndarray, q_param: np.ndarray, crop, camera: Camera
 ) -> tuple[np.ndarray, np.ndarray]:

@@ -7,8 +7,8 @@ already cut, so there is no detector input. Training crops get the photometric
 augmentation of image datasets (:func:`~satpose.training.torch_data.augment_crop`)
 and, with probability ``data.augment.rotate_p``, an in-plane rotation (any angle) with
 a little zoom and shift: the keypoint targets follow the warp exactly, the
-transformer's pose targets would not, so the warp is applied only to runs that do
-not train the transformer head (:func:`warps_allowed`).
+transformer's pose targets follow it as nearly as a rigid pose can
+(:func:`warped_pose_targets`).
 """
 
 from __future__ import annotations
@@ -24,18 +24,44 @@ from satpose.data.crops import CropSet, crop_camera
 from satpose.errors import SatposeError
 from satpose.geometry import CropTransform
 from satpose.model.pose_param import encode_pose
+from satpose.tango import KEYPOINTS
 from satpose.training.torch_data import augment_crop
 
 
-def warps_allowed(cfg: TrainConfig) -> bool:
-    """Whether crops may be warped in-plane: only when the run does not train the
-    transformer head (its pose targets would not follow the warp)."""
-    return "transformer" not in cfg.model.pose.heads or "transformer" in cfg.optim.freeze
+def warped_pose_targets(
+    t: np.ndarray,
+    q: np.ndarray,
+    affine: np.ndarray,
+    kp: np.ndarray,
+    crop: CropTransform,
+    camera,
+    body: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The transformer's targets ``(t_param, q_param)`` of a crop warped by ``affine``:
+    the targets turned with the warp (:func:`~satpose.model.pose_param.warp_targets`),
+    then the pose refined to put the ``body`` keypoints (K, 3) on their warped pixels
+    ``kp`` (K, 2, crop pixels). A 2-D turn of an off-centre view is no rigid view; the
+    refined pose is the nearest one (on the crop-training warps, the keypoints' worst
+    distance from their warped pixels: median 0.54 px of 160 against 0.92 px unrefined;
+    tests/model/test_pose_param.py)."""
+    from satpose.geometry.pnp import refine_pose
+    from satpose.model.pose_param import decode_pose, warp_targets
+
+    t2, q2 = warp_targets(t, q, affine, crop.out_w)
+    q0, r0 = decode_pose(t2[None], q2[None], crop, camera)
+    q1, r1 = q0[0], r0[0]
+    ok = np.isfinite(kp).all(1)
+    if ok.sum() >= 4:
+        qr, rr = refine_pose(crop.to_full(kp[ok]), body[ok], camera, q1, r1)
+        if np.isfinite(qr).all() and np.isfinite(rr).all() and rr[2] > 0:
+            q1, r1 = qr, rr
+    t3, q3 = encode_pose(q1, r1, crop, camera)
+    return t3[0], q3[0]
 
 
 def warp_crop(
     img: np.ndarray, kp: np.ndarray, rng: np.random.Generator
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """An 8-bit crop turned in-plane by any angle about its centre, zoomed by up to
     10 % and shifted by up to 6 % of its side, and its keypoints ``(K, 2)`` mapped the
     same way (outside the crop there is nothing: black)."""
@@ -46,7 +72,7 @@ def warp_crop(
     m = cv2.getRotationMatrix2D((c, c), rng.uniform(-180, 180), np.exp(rng.uniform(-0.1, 0.1)))
     m[:, 2] += rng.uniform(-0.06, 0.06, 2) * s
     out = cv2.warpAffine(img, m, (s, s), flags=cv2.INTER_LINEAR, borderValue=0)
-    return out, (kp @ m[:, :2].T + m[:, 2]).astype(np.float32)
+    return out, (kp @ m[:, :2].T + m[:, 2]).astype(np.float32), m
 
 
 def _inside(kp: np.ndarray, s: int) -> np.ndarray:
@@ -66,12 +92,17 @@ class CropTrainDataset(Dataset):
         indices: np.ndarray | None = None,
         train: bool = True,
         backgrounds=None,
+        body: np.ndarray | None = None,
     ) -> None:
         self.crops, self.cfg, self.seed, self.train = crops, cfg, int(seed), train
         self.backgrounds = backgrounds if crops.masks is not None else None
         self.indices = np.arange(len(crops)) if indices is None else np.asarray(indices)
         self.camera = crop_camera(crops)
-        self.warp = train and warps_allowed(cfg) and cfg.data.augment.enabled
+        self.warp = train and cfg.data.augment.enabled
+        # the transformer's targets are warped too where the run trains that head
+        heads, frozen = cfg.model.pose.heads, cfg.optim.freeze
+        self.pose_targets = "transformer" in heads and "transformer" not in frozen
+        self.body = KEYPOINTS if body is None else np.asarray(body, dtype=np.float64)
         self.epoch = 0
 
     def set_epoch(self, epoch: int) -> None:
@@ -94,15 +125,18 @@ class CropTrainDataset(Dataset):
             window = CropTransform(*c.crop[j], s, s)
             size = (self.camera.width, self.camera.height)
             img = swap_crop(img, c.masks[j], window, size, self.backgrounds, rng_bg)
-        if self.warp and aug.rotate_p > 0 and rng.random() < aug.rotate_p:
-            img, kp = warp_crop(img, kp, rng)
-        x = augment_crop(img, aug, rng) if self.train else img.astype(np.float32) / 255.0
         crop = CropTransform(*c.crop[j], s, s)
         t, q = encode_pose(c.q[j], c.r[j], crop, self.camera)
+        t, q = t[0], q[0]
+        if self.warp and aug.rotate_p > 0 and rng.random() < aug.rotate_p:
+            img, kp, m = warp_crop(img, kp, rng)
+            if self.pose_targets:
+                t, q = warped_pose_targets(t, q, m, kp, crop, self.camera, self.body)
+        x = augment_crop(img, aug, rng) if self.train else img.astype(np.float32) / 255.0
         return {
             "crop_image": torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32))[None],
-            "t": torch.from_numpy(t[0].astype(np.float32)),
-            "q": torch.from_numpy(q[0].astype(np.float32)),
+            "t": torch.from_numpy(t.astype(np.float32)),
+            "q": torch.from_numpy(q.astype(np.float32)),
             "crop": torch.from_numpy(crop.as_array()),
             "kp": torch.from_numpy(np.nan_to_num(kp)),
             "kp_valid": torch.from_numpy(_inside(kp, s)),
@@ -222,5 +256,5 @@ __all__ = [
     "keypoint_net",
     "network_outputs",
     "warp_crop",
-    "warps_allowed",
+    "warped_pose_targets",
 ]

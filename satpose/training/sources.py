@@ -169,6 +169,7 @@ class CropSource:
             seed=self.cfg.seed,
             indices=self.train_idx,
             backgrounds=background_bank(self.cfg),
+            body=self.spacecraft.keypoints,
         )
 
     def prepare(self, out: Path, is_main: bool) -> list[str]:

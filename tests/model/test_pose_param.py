@@ -181,3 +181,93 @@ def test_crop_array_forms_agree() -> None:
     assert CropTransform.from_array(crops[0].as_array()) == crops[0]
     full = CropTransform.full_image(1920, 1200, 160, 100)
     assert (full.x0, full.y0, full.width, full.height) == (0.0, 0.0, 1920.0, 1200.0)
+
+
+def _warp(angle_deg: float, zoom: float, shift: np.ndarray, side: int) -> np.ndarray:
+    import cv2
+
+    c = (side - 1) / 2.0
+    m = cv2.getRotationMatrix2D((c, c), angle_deg, zoom)
+    m[:, 2] += shift
+    return m
+
+
+def _warped_keypoint_error(q, r, crop, camera, m, side) -> np.ndarray:
+    """Pixel distances (crop px) between the keypoints warped with the image and the
+    keypoints of the pose decoded from the warped targets."""
+    from satpose.model.pose_param import warp_targets
+
+    kp = crop.to_crop(project_points(KEYPOINTS, q, r, camera))
+    kp_warped = kp @ m[:, :2].T + m[:, 2]
+    t, qp = encode_pose(q, r, crop, camera)
+    t2, q2 = warp_targets(t[0], qp[0], m, side)
+    qd, rd = decode_pose(t2[None], q2[None], crop, camera)
+    kp_pose = crop.to_crop(project_points(KEYPOINTS, qd[0], rd[0], camera))
+    return np.linalg.norm(kp_pose - kp_warped, axis=1)
+
+
+def test_warp_targets_exact_on_the_optical_axis() -> None:
+    # a crop centred on the principal point, the body origin on the axis: a turn of
+    # the crop is a roll of the camera, so the warped targets decode to exactly the
+    # warped keypoints (no zoom: a zoom is exact only for a flat object)
+    camera = Camera.speed()
+    centre = np.array([camera.cx, camera.cy])
+    crop = CropTransform(*(centre - 249.5), 500.0, 500.0, 160, 160)
+    r = np.array([[0.0, 0.0, 12.0]])
+    for q in random_quaternions(5, np.random.default_rng(3)):
+        for angle in (-170.0, -30.0, 90.0, 135.0):
+            e = _warped_keypoint_error(q[None], r, crop, camera, _warp(angle, 1.0, 0, 160), 160)
+            assert e.max() < 1e-6, (angle, e.max())
+
+
+def test_warp_targets_hand_computed() -> None:
+    from satpose.model.pose_param import warp_targets
+
+    # a quarter turn (cv2's angle 90: counter-clockwise on screen) and a zoom of 2 about
+    # the centre of a 101-px crop: offset (0.1, 0) -> (0, -0.2), log_s - log 2, and the
+    # attitude turned by -90 deg about the optical axis
+    m = _warp(90.0, 2.0, np.zeros(2), 101)
+    t2, q2 = warp_targets(np.array([0.1, 0.0, 1.0]), np.array([1.0, 0.0, 0.0, 0.0]), m, 101)
+    np.testing.assert_allclose(t2, [0.0, -0.2, 1.0 - np.log(2.0)], atol=1e-12)
+    h = np.sqrt(0.5)
+    np.testing.assert_allclose(q2, [h, 0.0, 0.0, -h], atol=1e-12)
+
+
+def _warp_case(rng: np.random.Generator, camera: Camera):
+    """A view anywhere in the image, its crop and a crop-training warp (any angle, 10 %
+    zoom, 6 % shift)."""
+    q = random_quaternions(1, rng)
+    uv = np.array([[rng.uniform(0.1, 0.9), rng.uniform(0.1, 0.9)]]) * camera.size
+    r = backproject(uv, rng.uniform(4.0, 30.0, 1), camera)
+    pts = project_points(KEYPOINTS, q[0], r[0], camera)
+    crop = crop_window(np.r_[pts.min(0), pts.max(0)], (160, 160), jitter=(0.1, 0.1), rng=rng)
+    zoom, shift = np.exp(rng.uniform(-0.1, 0.1)), rng.uniform(-9.6, 9.6, 2)
+    return q, r, crop, _warp(rng.uniform(-180, 180), zoom, shift, 160)
+
+
+@pytest.mark.parametrize("name", ["speed", "speedplus"])
+def test_warp_targets_follow_the_warped_keypoints(name: str) -> None:
+    # a 2-D turn of an off-centre view is no rigid view: the pose of the turned targets
+    # puts the keypoints near, not on, their warped pixels; refined on them (what crop
+    # training uses) nearer still
+    from satpose.training.crop_data import warped_pose_targets
+
+    camera = CAMERAS[name]
+    rng = np.random.default_rng(11)
+    turned, refined = [], []
+    for _ in range(200):
+        q, r, crop, m = _warp_case(rng, camera)
+        turned.append(_warped_keypoint_error(q, r, crop, camera, m, 160).max())
+        kp = crop.to_crop(project_points(KEYPOINTS, q[0], r[0], camera)) @ m[:, :2].T + m[:, 2]
+        t, qp = encode_pose(q, r, crop, camera)
+        t2, q2 = warped_pose_targets(t[0], qp[0], m, kp, crop, camera, KEYPOINTS)
+        qd, rd = decode_pose(t2[None], q2[None], crop, camera)
+        pose_kp = crop.to_crop(project_points(KEYPOINTS, qd[0], rd[0], camera))
+        refined.append(np.linalg.norm(pose_kp - kp, axis=1).max())
+        # least squares: never a worse RMS than its start
+        start = _warped_keypoint_error(q, r, crop, camera, m, 160)
+        rms = np.sqrt(np.mean(np.sum((pose_kp - kp) ** 2, axis=1)))
+        assert rms <= np.sqrt(np.mean(start**2)) + 1e-9
+    turned, refined = np.array(turned), np.array(refined)
+    assert np.median(refined) < 0.8 * np.median(turned)
+    assert np.percentile(refined, 90) < 2.0 and refined.max() < 6.0, refined.max()

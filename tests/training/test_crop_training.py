@@ -318,3 +318,35 @@ def test_crops_of_another_spacecraft_train_for_its_keypoints(tmp_path, crop_sets
     with pytest.raises(SatposeError, match="crops hold 11 keypoints, its spacecraft.json names 6"):
         train(wrong, tmp_path / "bad", _cfg(tiny_config), progress=False)
     assert not (tmp_path / "bad").exists()
+
+
+def test_warped_crops_carry_warped_pose_targets(crop_sets, tiny_config):
+    # with the transformer trained, a warped crop's pose targets decode to a pose that
+    # puts the keypoints near their warped pixels (not on the unwarped ones); with the
+    # transformer frozen the targets stay the crop's own
+    from satpose.geometry import CropTransform, project_points
+    from satpose.model.pose_param import decode_pose, encode_pose
+    from satpose.tango import KEYPOINTS
+    from satpose.training.sources import open_source
+
+    train_dir, _ = crop_sets
+    warp = {"data.augment.rotate_p": 1.0, "data.augment.photometric_p": 0.0}
+    trained = open_source(train_dir, _cfg(tiny_config, **warp)).train_dataset()
+    frozen_cfg = _cfg(tiny_config, **warp, **{"optim.freeze": ["transformer"]})
+    frozen = open_source(train_dir, frozen_cfg).train_dataset()
+    c, cam = trained.crops, trained.camera
+    moved = 0
+    for i in range(len(trained)):
+        item, still = trained[i], frozen[i]
+        j = int(trained.indices[i])
+        crop = CropTransform(*c.crop[j], c.size, c.size)
+        np.testing.assert_allclose(item["kp"].numpy(), still["kp"].numpy(), atol=1e-5)
+        t0, q0 = encode_pose(c.q[j], c.r[j], crop, cam)
+        np.testing.assert_allclose(still["t"].numpy(), t0[0], atol=1e-6)
+        q, r = decode_pose(item["t"].numpy()[None], item["q"].numpy()[None], crop, cam)
+        pose_kp = crop.to_crop(project_points(KEYPOINTS, q[0], r[0], cam))
+        warped = item["kp"].numpy()
+        near = np.linalg.norm(pose_kp - warped, axis=1).max()
+        assert near < 0.05 * c.size, near
+        moved += np.linalg.norm(c.kp[j] - warped, axis=1).mean() > 3 * near
+    assert moved >= len(trained) // 2
