@@ -93,11 +93,16 @@ class ModelConfig(_Strict):
 
 class OptimConfig(_Strict):
     """AdamW over both networks, linear warm-up then cosine (or constant) decay;
-    ``detector_lr``: the detector's own learning rate (None: ``lr``), on the same
-    schedule; ``pose_every``: how often the pose network is trained."""
+    ``detector_lr``, ``backbone_lr``: the detector's and the pose network's backbone's
+    own learning rates (None: ``lr``), on the same schedule; ``pose_every``: how often
+    the pose network is trained."""
 
     lr: float = Field(1e-3, gt=0.0)
     detector_lr: float | None = Field(None, gt=0.0)
+    # the pose network's backbone (all but its heads) at its own learning rate (None:
+    # ``lr``), on the same schedule: heads that learn fast on features that move slowly,
+    # e.g. the transformer trained end to end on keypoint-trained features
+    backbone_lr: float | None = Field(None, gt=0.0)
     weight_decay: float = Field(1e-4, ge=0.0)
     betas: tuple[float, float] = (0.9, 0.999)
     schedule: Literal["cosine", "constant"] = "cosine"

@@ -65,6 +65,13 @@ def _freeze(pose, detector, parts: Sequence[str], train_detector: bool) -> tuple
     return tuple(frozen)
 
 
+def _backbone_parameters(pose) -> list[torch.nn.Parameter]:
+    """The pose network's parameters outside its heads (its ``HEAD_MODULES``)."""
+    heads = getattr(pose, "HEAD_MODULES", {})
+    in_heads = {m for mods in heads.values() for m in mods}
+    return [p for name, m in pose.named_children() if name not in in_heads for p in m.parameters()]
+
+
 def _finite_module(m: torch.nn.Module) -> bool:
     return all(torch.isfinite(p).all() for p in m.state_dict().values() if p.is_floating_point())
 
@@ -129,11 +136,18 @@ class Networks:
 
     @classmethod
     def _with_optimiser(cls, cfg, device, total_steps, pose, detector) -> Networks:
-        det_lr = cfg.optim.detector_lr
-        if det_lr is None:  # one pair of groups, as before the detector had its own lr
-            optimizer = make_optimizer([*pose.parameters(), *detector.parameters()], cfg)
+        det_lr, bb_lr = cfg.optim.detector_lr, cfg.optim.backbone_lr
+        main, extra = list(pose.parameters()), []
+        if bb_lr is not None:
+            backbone = _backbone_parameters(pose)
+            ids = {id(p) for p in backbone}
+            main = [p for p in main if id(p) not in ids]
+            extra.append((backbone, bb_lr))
+        if det_lr is None:  # the pose network's groups, as before the detector had its own
+            main += list(detector.parameters())
         else:
-            optimizer = make_optimizer(pose.parameters(), cfg, [(detector.parameters(), det_lr)])
+            extra.append((list(detector.parameters()), det_lr))
+        optimizer = make_optimizer(main, cfg, extra)
         scheduler = make_scheduler(optimizer, total_steps, cfg)
         use_amp = cfg.runtime.amp and device.type == "cuda"
         scaler = torch.amp.GradScaler("cuda", enabled=use_amp)

@@ -568,3 +568,24 @@ def test_reinit_starts_a_head_from_random_weights(tmp_path, tiny_config):
             assert torch.equal(v, before[k]), k
         else:
             assert torch.equal(v, want[k]), k  # the backbone
+
+
+def test_backbone_and_detector_learning_rates_reach_their_parameters(tiny_config):
+    from satpose.training.networks import Networks
+
+    cfg = tiny_config(**{"optim.lr": 1e-3, "optim.backbone_lr": 1e-4, "optim.detector_lr": 2e-4})
+    nets = Networks.build(cfg, torch.device("cpu"), 10)
+    lr_of = {id(p): g["lr"] for g in nets.optimizer.param_groups for p in g["params"]}
+    heads = {m for mods in nets.pose.HEAD_MODULES.values() for m in mods}
+    for name, child in nets.pose.named_children():
+        want = 1e-3 if name in heads else 1e-4
+        assert {lr_of[id(p)] for p in child.parameters()} == {want}, name
+    assert {lr_of[id(p)] for p in nets.detector.parameters()} == {2e-4}
+    n = sum(1 for _ in nets.pose.parameters()) + sum(1 for _ in nets.detector.parameters())
+    assert len(lr_of) == n  # every parameter in one group
+    # the schedule scales each group from its own rate
+    nets.optimizer.step()
+    nets.scheduler.step()
+    rates = np.array([g["lr"] / g["initial_lr"] for g in nets.optimizer.param_groups])
+    assert 0 < rates[0] < 1
+    np.testing.assert_allclose(rates, rates[0], rtol=1e-12)
