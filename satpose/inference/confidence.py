@@ -6,11 +6,14 @@ fallback (PnP found none), PnP's reprojection error and the keypoints' heatmap
 confidences, the detector's confidence, how far the transformer's pose lies from the
 reported one (in attitude and in position), how well the reported pose explains the
 keypoints, and how much better than the same pose turned half about the body's z
-axis (the Tango body's near symmetry, behind most flips). A wrong pose shows in them: a
-fallback, keypoints that are unsure or do not fit, a transformer that disagrees with
-PnP. :func:`fit` fits the logistic model (SciPy's L-BFGS on the penalised log-loss:
-a few dozen numbers, no library's model needed) and picks the threshold that flags as
-many wrong poses as it can while flagging at most ``max_false`` of the right ones on
+axis (the Tango body's near symmetry, behind most flips), how far the keypoints-only
+PnP pose lies from it, how much of the detector's box the pose's box misses, the box's
+size, and the share of keypoints that are confident inliers of the reported pose. A
+wrong pose shows in them: a fallback, keypoints that are unsure or do not fit, a
+transformer that disagrees with PnP, a pose that does not fill the box. :func:`fit`
+fits the logistic model (SciPy's L-BFGS on the penalised log-loss: a few dozen
+numbers, no library's model needed) and picks the threshold that flags as many wrong
+poses as it can while flagging at most ``max_false`` of the right ones on
 the calibration images. :class:`Calibration` is saved as ``calibration.json`` beside
 a model's weights; the pipeline then reports ``p_wrong`` and flags
 ``p_wrong >= threshold`` (besides the detector's own flags).
@@ -38,7 +41,14 @@ FEATURES = (
     "disagree_t_rel",
     "fit_px",
     "flip_ratio",
+    "kp_disagree_deg",
+    "box_miss",
+    "log_size",
+    "inlier_share",
 )
+#: An inlier of the reported pose: a confident keypoint within this share of the box's
+#: width of its projection.
+INLIER_SHARE_OF_BOX = 0.02
 #: The half-turn about the body's z axis, under which the Tango body is nearly the
 #: same (scalar first), and the body point it turns about (the body's middle).
 HALF_TURN_Z = np.array([0.0, 0.0, 0.0, 1.0])
@@ -79,11 +89,42 @@ def _pose_fit(result: Mapping, cameras, spacecraft) -> np.ndarray:
     body, centre = spacecraft.keypoints, spacecraft.centre
     for i, cam in enumerate(cameras):
         q, r = np.asarray(result["q"][i]), np.asarray(result["r"][i])
+        if not (np.isfinite(q).all() and np.isfinite(r).all()):  # no pose: no fit
+            out[i] = [np.nan, 1.0]
+            continue
         qf = multiply(q, HALF_TURN_Z)
         rf = r + (matrix_from_quat(q) - matrix_from_quat(qf)) @ centre
         e = _fit_px(uv[i], conf[i], q, r, cam, body)
         ef = _fit_px(uv[i], conf[i], qf, rf, cam, body)
         out[i] = [e, e / max(ef, 1e-6)]
+    return out
+
+
+def _box_evidence(result: Mapping, cameras, spacecraft) -> np.ndarray:
+    """``(N, 3)``: how much of the detector's box the reported pose's box misses (1 -
+    IoU; 1 with no pose), the log of the box's width over the image's, and the share of
+    the keypoints that are confident and within :data:`INLIER_SHARE_OF_BOX` of the box
+    width of their projection under the reported pose."""
+    from satpose.geometry import project_points
+    from satpose.geometry.projection import pose_box
+    from satpose.metrics import bbox_iou
+
+    box = np.asarray(result["box"], dtype=np.float64)
+    out = np.zeros((len(box), 3))
+    out[:, 0] = 1.0
+    uv, conf = result.get("keypoints"), result.get("keypoint_confidence")
+    for i, cam in enumerate(cameras):
+        width = max(float(box[i, 2] - box[i, 0]), 1.0) if np.isfinite(box[i]).all() else 1.0
+        out[i, 1] = np.log(width / cam.width)
+        q, r = np.asarray(result["q"][i]), np.asarray(result["r"][i])
+        if not (np.isfinite(q).all() and np.isfinite(r).all() and r[2] > 0):
+            continue
+        pb = pose_box(spacecraft.keypoints, q, r, cam)
+        if np.isfinite(pb).all() and np.isfinite(box[i]).all():
+            out[i, 0] = 1.0 - float(bbox_iou(box[i], pb))
+        if uv is not None:
+            d = np.linalg.norm(project_points(spacecraft.keypoints, q, r, cam) - uv[i], axis=1)
+            out[i, 2] = np.mean((d < INLIER_SHARE_OF_BOX * width) & (conf[i] >= 0.1))
     return out
 
 
@@ -113,13 +154,20 @@ def features(result: Mapping, cameras=None, spacecraft=None) -> np.ndarray:
         r = np.asarray(result["r"], dtype=np.float64)
         out[:, 5] = _angle_deg(qt, q)
         out[:, 6] = np.linalg.norm(rt - r, axis=1) / np.maximum(np.linalg.norm(r, axis=1), 1e-9)
-    if cameras is not None and "keypoints" in result:
-        if spacecraft is None:
-            from satpose.spacecraft import builtin
+    if "keypoints" in poses and np.isfinite(q).all():
+        qk = np.asarray(poses["keypoints"][0], dtype=np.float64)
+        found = np.isfinite(qk).all(1)
+        out[:, 9] = 180.0  # keypoints-only PnP found no pose: the worst
+        out[found, 9] = _angle_deg(qk[found], q[found]) if found.any() else 0.0
+    if cameras is not None and spacecraft is None:
+        from satpose.spacecraft import builtin
 
-            spacecraft = builtin("tango")
+        spacecraft = builtin("tango")
+    if cameras is not None and "keypoints" in result:
         out[:, 7:9] = _pose_fit(result, cameras, spacecraft)
         out[:, 7] = np.minimum(np.nan_to_num(out[:, 7], nan=1e3), 1e3)  # no fit: worst
+    if cameras is not None and "box" in result:
+        out[:, 10:13] = _box_evidence(result, cameras, spacecraft)
     return np.nan_to_num(out, nan=0.0, posinf=1e3)
 
 
@@ -142,8 +190,13 @@ class Calibration:
     features: tuple[str, ...] = FEATURES
 
     def p_wrong(self, x: np.ndarray) -> np.ndarray:
-        """The probability that each pose is more than ``target_deg`` off."""
-        z = (np.asarray(x, dtype=np.float64) - np.array(self.mean)) / np.array(self.std)
+        """The probability that each pose is more than ``target_deg`` off, from the
+        evidence ``x (N, len(FEATURES))`` of :func:`features` (a calibration fitted on
+        fewer kinds of evidence, an older file, uses its own columns)."""
+        x = np.asarray(x, dtype=np.float64)
+        if self.features != FEATURES:
+            x = x[:, [FEATURES.index(f) for f in self.features]]
+        z = (x - np.array(self.mean)) / np.array(self.std)
         return 1.0 / (1.0 + np.exp(-(z @ np.array(self.weights) + self.bias)))
 
     def flags(self, x: np.ndarray) -> np.ndarray:
@@ -172,8 +225,10 @@ class Calibration:
             cal = cls(**d)
         except TypeError as e:
             raise SatposeError(f"{path}: not a calibration ({e})") from None
-        if cal.features != FEATURES:
-            raise SatposeError(f"{path}: calibrated on other evidence ({', '.join(cal.features)})")
+        unknown = [f for f in cal.features if f not in FEATURES]
+        if unknown or len({len(cal.features), len(cal.mean), len(cal.weights)}) != 1:
+            what = ", ".join(unknown) if unknown else "a weight per kind of evidence"
+            raise SatposeError(f"{path}: calibrated on other evidence ({what})")
         return cal
 
 

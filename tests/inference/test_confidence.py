@@ -62,13 +62,76 @@ def test_the_fit_of_the_keypoints_tells_a_pose_from_its_half_turn():
     assert (cf.features(res)[:, 7:] == 0).all()  # without cameras: no such evidence
 
 
+def test_box_and_keypoint_pose_evidence_by_hand():
+    from satpose.geometry import Camera, project_points
+    from satpose.geometry.projection import pose_box
+    from satpose.tango import KEYPOINTS
+
+    cam = Camera.speed().scaled(960, 600)
+    q = np.array([[0.9, 0.1, -0.3, 0.2]])
+    q /= np.linalg.norm(q)
+    r = np.array([[0.3, -0.2, 8.0]])
+    uv = project_points(KEYPOINTS, q[0], r[0], cam)
+    box = pose_box(KEYPOINTS, q[0], r[0], cam)
+    w = box[2] - box[0]
+    uv_off = uv.copy()
+    uv_off[:3] += 0.05 * w  # three keypoints 7 % of the box width away
+    conf = np.full(11, 0.9)
+    conf[3] = 0.05  # one unsure
+    quarter = np.array([[np.sqrt(0.5), 0, 0, np.sqrt(0.5)]])
+    qk = np.concatenate([quarter, np.full((1, 4), np.nan)])
+    res = {
+        "q": np.repeat(q, 2, 0),
+        "r": np.repeat(r, 2, 0),
+        "keypoints": np.stack([uv_off, uv]),
+        "keypoint_confidence": np.stack([conf, conf]),
+        # the detector's box: the pose's, then one of half its width at the same left
+        "box": np.stack([box, [box[0], box[1], box[0] + w / 2, box[3]]]),
+        "poses": {"keypoints": (qk, np.repeat(r, 2, 0))},
+    }
+    x = cf.features(res, [cam, cam])
+    col = {f: x[:, cf.FEATURES.index(f)] for f in cf.FEATURES[9:]}
+    angle = np.degrees(2 * np.arccos(abs(np.dot(quarter[0], q[0]))))
+    np.testing.assert_allclose(col["kp_disagree_deg"], [angle, 180.0], atol=1e-9)
+    np.testing.assert_allclose(col["box_miss"], [0.0, 0.5], atol=1e-9)
+    np.testing.assert_allclose(col["log_size"], np.log([w / 960, w / 2 / 960]))
+    # inliers: confident and within 2 % of the box width (the second's box is half
+    # as wide, so its threshold is too)
+    np.testing.assert_allclose(col["inlier_share"], [7 / 11, 10 / 11])
+    # with no pose: the box missed whole
+    none = {**res, "q": np.full((2, 4), np.nan), "r": np.full((2, 3), np.nan)}
+    assert (cf.features(none, [cam, cam])[:, cf.FEATURES.index("box_miss")] == 1.0).all()
+
+
 def test_p_wrong_is_the_logistic_of_the_standardised_evidence():
-    w = (0.5, 0, 0, 0, 0, 0, -1.0, 0, 0)
-    cal = cf.Calibration((1.0,) * 9, (2.0,) * 9, w, 0.25, 0.5, 0, 0, 1, 0)
-    x = np.array([[3.0, 0, 0, 0, 0, 0, 5.0, 1.0, 1.0]])
-    z = 0.5 * (3 - 1) / 2 - 1.0 * (5 - 1) / 2 + 0.25
+    n = len(cf.FEATURES)
+    w = (0.5, 0, 0, 0, 0, 0, -1.0) + (0,) * (n - 8) + (2.0,)
+    cal = cf.Calibration((1.0,) * n, (2.0,) * n, w, 0.25, 0.5, 0, 0, 1, 0)
+    x = np.zeros((1, n))
+    x[0, [0, 6, -1]] = 3.0, 5.0, 1.5
+    z = 0.5 * (3 - 1) / 2 - 1.0 * (5 - 1) / 2 + 2.0 * (1.5 - 1) / 2 + 0.25
     assert cal.p_wrong(x)[0] == pytest.approx(1 / (1 + math.exp(-z)))
     assert not cal.flags(x)[0]
+
+
+def test_a_calibration_on_fewer_kinds_of_evidence_uses_its_own_columns(tmp_path):
+    from satpose.errors import SatposeError
+
+    # an older file, fitted before the last kinds of evidence existed, still loads and
+    # reads the columns it was fitted on, by name
+    names = ("fallback", "disagree_deg")
+    old = cf.Calibration((0.0, 10.0), (1.0, 5.0), (1.0, 2.0), -1.0, 0.5, 0, 0, 1, 0, 10.0, names)
+    old.save(tmp_path)
+    loaded = cf.Calibration.load(tmp_path)
+    x = np.zeros((1, len(cf.FEATURES)))
+    x[0, cf.FEATURES.index("fallback")], x[0, cf.FEATURES.index("disagree_deg")] = 1.0, 20.0
+    x[0, cf.FEATURES.index("box_miss")] = 99.0  # not one of its columns
+    z = 1.0 * 1.0 + 2.0 * (20.0 - 10.0) / 5.0 - 1.0
+    assert loaded.p_wrong(x)[0] == pytest.approx(1 / (1 + math.exp(-z)))
+    text = (tmp_path / cf.FILE).read_text().replace('"disagree_deg"', '"nope"')
+    (tmp_path / cf.FILE).write_text(text)
+    with pytest.raises(SatposeError, match="nope"):
+        cf.Calibration.load(tmp_path)
 
 
 def test_fit_flags_the_wrong_poses_where_the_evidence_tells_them():
@@ -132,8 +195,9 @@ def test_reliability_bins_by_hand():
 
 def _calibration(threshold: float = 0.5) -> cf.Calibration:
     # p_wrong rises with "fallback": a fallback is flagged, a PnP pose is not
-    w = (4.0, 0, 0, 0, 0, 0, 0, 0, 0)
-    return cf.Calibration((0.0,) * 9, (1.0,) * 9, w, -2.0, threshold, 0, 0, 1, 0)
+    n = len(cf.FEATURES)
+    w = (4.0,) + (0.0,) * (n - 1)
+    return cf.Calibration((0.0,) * n, (1.0,) * n, w, -2.0, threshold, 0, 0, 1, 0)
 
 
 def test_the_pipeline_applies_a_calibration_to_confidence_and_flags():
