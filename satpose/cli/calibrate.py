@@ -37,7 +37,8 @@ def command(
     """Fit the confidence of MODEL on the labelled images of DATA: a logistic model of
     "rotation error over 10 deg" on the evidence each prediction already has (PnP found
     a pose or not, its reprojection error, the keypoints' confidences, the detector's
-    confidence, how far the transformer's pose lies from the reported one), with the
+    confidence, how far the transformer's and the keypoints-only poses lie from the
+    reported one, how well that pose fits the keypoints and the box), with the
     threshold that flags at most --max-false of the right poses. Writes
     calibration.json (and calibration.png, the calibration curve); predict, evaluate
     and export then use it: `confidence` is 1 minus that probability and `flagged`
