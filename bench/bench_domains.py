@@ -116,7 +116,35 @@ def row(name: str, bg: str, s: dict, ref: float | None) -> dict:
         "median_rot_deg": t2.get("median_rot_deg"),
         "share_rot_over_90": s.get("share_rot_over_90"),
         "median_t_rel": s.get("median_t_rel"),
+        **flag_counts(s.get("flags"), s["n"]),
     }
+
+
+def flag_counts(flags: dict | None, n: int) -> dict:
+    """What ``flagged`` caught (a calibrated model's ``metrics.json`` ``flags``): the
+    images over its angle, those flagged among them, and the same for the others."""
+    if not flags or flags.get("flagged_wrong") is None:
+        return {}
+    n_wrong = flags["n_wrong"]
+    return {
+        "n_wrong": n_wrong,
+        "flagged_wrong_n": round(flags["flagged_wrong"] * n_wrong),
+        "n_right": n - n_wrong,
+        "flagged_right_n": round((flags["flagged_right"] or 0.0) * (n - n_wrong)),
+    }
+
+
+def pooled_flags(rows: list[dict]) -> str | None:
+    """The flags over every domain's images together, as a line."""
+    alls = [r for r in rows if r["background"] == "all" and "n_wrong" in r]
+    if not alls:
+        return None
+    w, fw = sum(r["n_wrong"] for r in alls), sum(r["flagged_wrong_n"] for r in alls)
+    g, fg = sum(r["n_right"] for r in alls), sum(r["flagged_right_n"] for r in alls)
+    return (
+        f"flagged over all domains: {fw} of the {w} poses over its angle ({fw / max(w, 1):.1%}, "
+        f"target >= 80 %), {fg} of the {g} others ({fg / max(g, 1):.1%}, target <= 5 %)"
+    )
 
 
 def fmt(v, spec: str) -> str:
@@ -155,7 +183,11 @@ def main(argv: list[str] | None = None) -> int:
             f"{fmt(r['median_rot_deg'], '8.2f')} {fmt(r['share_rot_over_90'], '8.1%')} "
             f"{fmt(r['median_t_rel'], '9.2%')}"
         )
+    pooled = pooled_flags(rows)
+    if pooled:
+        print(pooled)
     report = {"model": a.model, "n": a.n, "size": a.size, "seed": a.seed, "rows": rows}
+    report["flags"] = pooled
     (a.work / f"domains-{tag}.json").write_text(json.dumps(report, indent=2) + "\n")
     return 0
 
