@@ -316,6 +316,8 @@ def _domains_body(d: dict) -> list[str]:
             f"{num(r.get('median_iou'), 4)} | {deg(r.get('median_rot_deg'))} | "
             f"{pct(r.get('share_rot_over_90'))} | {pct(r.get('median_t_rel'), 2)} |"
         )
+    if d.get("flags"):
+        out += ["", f"The calibrated flag, {d['flags']}."]
     return out
 
 

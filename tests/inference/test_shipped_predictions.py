@@ -1,6 +1,7 @@
 """The shipped model predicts as it did before the spacecraft travelled with models:
 ``tango-quick`` (a folder without ``spacecraft.json``) is Tango, and its poses,
-keypoints and confidences on three example images are those it gave then."""
+keypoints on three example images are those it gave then, and its confidences those
+of the calibration it ships with."""
 
 from __future__ import annotations
 
@@ -27,7 +28,9 @@ KEYPOINTS_3 = [  # the first three keypoints of each image (px)
     [[246.991587, 238.183369], [228.860536, 96.645478], [227.031021, 96.486172]],
     [[317.606161, 57.575522], [295.099764, 153.597928], [314.217886, 88.255911]],
 ]
-CONFIDENCE = [0.004749438, 0.02134648, 0.426950318]
+# 1 - p_wrong of the calibration shipped with it (13 kinds of evidence): all three are
+# flagged, the two fallbacks and the one PnP pose (these tiny renders are far off)
+CONFIDENCE = [0.00420293, 0.002184103, 0.120426174]
 
 
 def test_tango_quick_predicts_as_before(tmp_path) -> None:
