@@ -8,7 +8,9 @@ reported one (in attitude and in position), how well the reported pose explains 
 keypoints, and how much better than the same pose turned half about the body's z
 axis (the Tango body's near symmetry, behind most flips), how far the keypoints-only
 PnP pose lies from it, how much of the detector's box the pose's box misses, the box's
-size, and the share of keypoints that are confident inliers of the reported pose. A
+size, the share of keypoints that are confident inliers of the reported pose, and
+how far apart the test-time turns of the crop put the keypoints (mean, and the share
+of keypoints they disagree on by more than :data:`SPREAD_HIGH` of the crop). A
 wrong pose shows in them: a fallback, keypoints that are unsure or do not fit, a
 transformer that disagrees with PnP, a pose that does not fill the box. :func:`fit`
 fits the logistic model (SciPy's L-BFGS on the penalised log-loss: a few dozen
@@ -45,7 +47,11 @@ FEATURES = (
     "box_miss",
     "log_size",
     "inlier_share",
+    "kp_spread",
+    "kp_spread_high",
 )
+#: A keypoint the test-time turns disagree on: peaks this share of the crop apart.
+SPREAD_HIGH = 0.05
 #: An inlier of the reported pose: a confident keypoint within this share of the box's
 #: width of its projection.
 INLIER_SHARE_OF_BOX = 0.02
@@ -168,6 +174,9 @@ def features(result: Mapping, cameras=None, spacecraft=None) -> np.ndarray:
         out[:, 7] = np.minimum(np.nan_to_num(out[:, 7], nan=1e3), 1e3)  # no fit: worst
     if cameras is not None and "box" in result:
         out[:, 10:13] = _box_evidence(result, cameras, spacecraft)
+    if "keypoint_spread" in result:  # with test-time turns
+        spread = np.asarray(result["keypoint_spread"], dtype=np.float64)
+        out[:, 13], out[:, 14] = spread.mean(1), (spread > SPREAD_HIGH).mean(1)
     return np.nan_to_num(out, nan=0.0, posinf=1e3)
 
 

@@ -179,6 +179,8 @@ def decode_outputs(
         out.update(
             keypoints=uv, keypoint_confidence=conf, reproj_px=reproj, pnp_ok=ok_k, method=method
         )
+        if "keypoint_spread" in outputs:  # test-time turns: how far apart they put each
+            out["keypoint_spread"] = np.asarray(outputs["keypoint_spread"], dtype=np.float64)
     if not poses:
         raise ValueError("the pose network gave neither t/q nor heatmaps")
     name = "fused" if "fused" in poses else next(iter(poses))

@@ -68,8 +68,9 @@ def pose_rotated(
 ) -> dict[str, np.ndarray]:
     """``run_pose`` on crops ``x (B, 1, H, W)`` turned by ``0 .. turns - 1`` quarter-
     turns (``turns`` 1, 2 or 4; 4 needs square crops), in one batch of ``turns * B``:
-    the heatmaps turned back and averaged as probabilities (returned as their log),
-    every other output of the unturned crops."""
+    the heatmaps turned back and averaged as probabilities (returned as their log)
+    with the copies' disagreement on each keypoint (``keypoint_spread``,
+    :func:`peak_spread`), every other output of the unturned crops."""
     if turns not in (1, 2, 4):
         raise ValueError(f"turns must be 1, 2 or 4, got {turns}")
     if turns == 4 and x.shape[-1] != x.shape[-2]:
@@ -88,7 +89,21 @@ def pose_rotated(
             for i, k in enumerate(ks)
         ]
         res["heatmaps"] = np.log(np.maximum(np.mean(probs, axis=0), 1e-30)).astype(np.float32)
+        res["keypoint_spread"] = peak_spread(np.stack(probs))
     return res
 
 
-__all__ = ["FLIPS", "detect_flipped", "pose_rotated"]
+def peak_spread(probs: np.ndarray) -> np.ndarray:
+    """``(B, K)``: how far apart the turned copies put each keypoint, from their
+    heatmap probabilities turned back ``(T, B, K, h, w)``: the RMS distance of each
+    copy's peak cell from the copies' mean peak, over the map's width (a share of the
+    crop's side). A network that sees the same view turned and answers alike is sure
+    of it; one that puts a keypoint at its symmetric counterpart on some turns is not."""
+    t, b, k, h, w = probs.shape
+    flat = probs.reshape(t, b, k, h * w).argmax(-1)
+    peaks = np.stack([flat % w, flat // w], axis=-1).astype(np.float64)  # (T, B, K, 2)
+    d2 = np.sum((peaks - peaks.mean(0)) ** 2, axis=-1)
+    return (np.sqrt(d2.mean(0)) / w).astype(np.float32)
+
+
+__all__ = ["FLIPS", "detect_flipped", "peak_spread", "pose_rotated"]

@@ -274,3 +274,16 @@ def test_a_run_s_calibration_travels_to_evaluate_and_the_export(tiny_run, tmp_pa
     export_run(mine, tmp_path / "onnx")
     assert (tmp_path / "onnx" / cf.FILE).is_file()
     assert load_pipeline(tmp_path / "onnx").pipeline.calibration == _calibration(threshold=0.0)
+
+
+def test_spread_of_the_test_time_turns_by_hand():
+    res = {
+        "q": np.array([[1.0, 0, 0, 0]] * 2),
+        "r": np.array([[0, 0, 10.0]] * 2),
+        "keypoint_spread": np.array([[0.0, 0.1, 0.02, 0.06], [0.0] * 4]),
+    }
+    x = cf.features(res)
+    np.testing.assert_allclose(x[:, cf.FEATURES.index("kp_spread")], [0.045, 0.0])
+    np.testing.assert_allclose(x[:, cf.FEATURES.index("kp_spread_high")], [0.5, 0.0])
+    without = {k: v for k, v in res.items() if k != "keypoint_spread"}
+    assert (cf.features(without)[:, -2:] == 0).all()

@@ -82,6 +82,28 @@ def test_turned_heatmaps_average_as_probabilities():
     # the four copies' top-left cells are the four corners of the unturned crop
     corners = p[0, 0, [0, 0, -1, -1], [0, -1, 0, -1]]
     np.testing.assert_allclose(corners, 0.25, atol=1e-6)
+    # the copies disagree: peaks at the four corners of a 4-cell map, each 1.5 cells
+    # from their mean along both axes
+    spread = pose_rotated(corner, np.zeros((1, 1, 16, 16), np.float32), 4)["keypoint_spread"]
+    np.testing.assert_allclose(spread, [[np.sqrt(2 * 1.5**2) / 4]], rtol=1e-6)
+
+
+@pytest.mark.parametrize("turns", [2, 4])
+def test_copies_that_agree_have_no_spread(turns):
+    x = np.zeros((1, 1, 32, 32), np.float32)
+    x[0, 0, 9, 22] = 1.0
+    out = pose_rotated(_spot_net(), x, turns)
+    np.testing.assert_array_equal(out["keypoint_spread"], [[0.0]])
+    assert "keypoint_spread" not in pose_rotated(_spot_net(), x, 1)  # no turns, no evidence
+
+
+def test_peak_spread_by_hand():
+    from satpose.inference.tta import peak_spread
+
+    probs = np.zeros((2, 1, 2, 4, 8))
+    probs[0, 0, 0, 3, 2] = probs[1, 0, 0, 3, 4] = 1.0  # x 2 and 4: 1 cell from x 3
+    probs[:, 0, 1, 1, 5] = 1.0  # both copies alike
+    np.testing.assert_allclose(peak_spread(probs), [[1 / 8, 0.0]])
 
 
 def test_quarter_turns_need_square_crops():
