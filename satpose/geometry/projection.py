@@ -133,10 +133,15 @@ def bbox_of_points(uv: np.ndarray) -> np.ndarray:
 
 def pose_box(points_body: np.ndarray, q: np.ndarray, r: np.ndarray, camera: Camera) -> np.ndarray:
     """The box ``(N, 4)`` of body points projected under poses ``q (N, 4)``, ``r (N, 3)``
-    in the image's box convention: the outer edges of the pixels they fall in (centres
-    +- 0.5, as :func:`satpose.data.boxes.mask_bbox`), clipped to the image; NaN where
-    no point projects (a pose behind the camera). Single poses give ``(4,)``."""
-    uv = project_points(points_body, q, r, camera)
+    in the image's box convention (:func:`pixel_box`); NaN where no point projects (a
+    pose behind the camera). Single poses give ``(4,)``."""
+    return pixel_box(project_points(points_body, q, r, camera), camera)
+
+
+def pixel_box(uv: np.ndarray, camera: Camera) -> np.ndarray:
+    """The box ``(..., 4)`` of pixels ``(..., M, 2)`` in the image's box convention: the
+    outer edges of the pixels they fall in (centres +- 0.5, as
+    :func:`satpose.data.boxes.mask_bbox`), clipped to the image; NaN points ignored."""
     box = bbox_of_points(uv) + np.array([-0.5, -0.5, 0.5, 0.5])
     hi = np.array([camera.width, camera.height] * 2, dtype=np.float64) - 0.5
     return np.clip(box, -0.5, hi)

@@ -67,27 +67,34 @@ def _angle_deg(q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
     return np.asarray(rotation_error_deg(q1, q2), dtype=np.float64).reshape(len(q1))
 
 
-def _fit_px(
-    uv: np.ndarray, conf: np.ndarray, q: np.ndarray, r: np.ndarray, camera, body: np.ndarray
-) -> float:
-    """RMS distance (px) of the confident keypoints (0.1 or more) from the body's
-    keypoints ``body`` (K, 3) projected under ``(q, r)`` (NaN with none, or behind the
-    camera)."""
+def _fit_px(uv: np.ndarray, conf: np.ndarray, projected: np.ndarray) -> float:
+    """RMS distance (px) of the confident keypoints (0.1 or more) ``uv (K, 2)`` from
+    the body's keypoints ``projected (K, 2)`` under a pose (NaN with none, or no pose)."""
+    use = conf >= 0.1
+    if not use.any():
+        return float("nan")
+    return float(np.sqrt(np.mean(np.sum((projected[use] - uv[use]) ** 2, axis=1))))
+
+
+def _projected(result: Mapping, cameras, body: np.ndarray) -> np.ndarray:
+    """``(N, K, 2)``: the body's keypoints projected under each reported pose (NaN where
+    it is not finite or lies behind the camera): once, for every kind of evidence."""
     from satpose.geometry import project_points
 
-    use = conf >= 0.1
-    if not use.any() or not (np.isfinite(q).all() and np.isfinite(r).all()):
-        return float("nan")
-    d = np.linalg.norm(project_points(body, q, r, camera)[use] - uv[use], axis=1)
-    return float(np.sqrt(np.mean(d**2)))
+    out = np.full((len(result["q"]), len(body), 2), np.nan)
+    for i, cam in enumerate(cameras):
+        q, r = np.asarray(result["q"][i]), np.asarray(result["r"][i])
+        if np.isfinite(q).all() and np.isfinite(r).all() and r[2] > 0:
+            out[i] = project_points(body, q, r, cam)
+    return out
 
 
-def _pose_fit(result: Mapping, cameras, spacecraft) -> np.ndarray:
-    """``(N, 2)``: how well the reported pose explains the keypoints (RMS px), and
-    that over the same for the pose turned half about the body's z axis through the
-    spacecraft's centre (near 1: the keypoints cannot tell the two apart, the
-    attitude may be flipped)."""
-    from satpose.geometry import matrix_from_quat
+def _pose_fit(result: Mapping, cameras, spacecraft, projected: np.ndarray) -> np.ndarray:
+    """``(N, 2)``: how well the reported pose explains the keypoints (RMS px, from its
+    ``projected`` keypoints), and that over the same for the pose turned half about
+    the body's z axis through the spacecraft's centre (near 1: the keypoints cannot
+    tell the two apart, the attitude may be flipped)."""
+    from satpose.geometry import matrix_from_quat, project_points
     from satpose.geometry.quaternion import multiply
 
     out = np.zeros((len(result["q"]), 2))
@@ -100,19 +107,18 @@ def _pose_fit(result: Mapping, cameras, spacecraft) -> np.ndarray:
             continue
         qf = multiply(q, HALF_TURN_Z)
         rf = r + (matrix_from_quat(q) - matrix_from_quat(qf)) @ centre
-        e = _fit_px(uv[i], conf[i], q, r, cam, body)
-        ef = _fit_px(uv[i], conf[i], qf, rf, cam, body)
+        e = _fit_px(uv[i], conf[i], projected[i])
+        ef = _fit_px(uv[i], conf[i], project_points(body, qf, rf, cam))
         out[i] = [e, e / max(ef, 1e-6)]
     return out
 
 
-def _box_evidence(result: Mapping, cameras, spacecraft) -> np.ndarray:
-    """``(N, 3)``: how much of the detector's box the reported pose's box misses (1 -
-    IoU; 1 with no pose), the log of the box's width over the image's, and the share of
-    the keypoints that are confident and within :data:`INLIER_SHARE_OF_BOX` of the box
-    width of their projection under the reported pose."""
-    from satpose.geometry import project_points
-    from satpose.geometry.projection import pose_box
+def _box_evidence(result: Mapping, cameras, projected: np.ndarray) -> np.ndarray:
+    """``(N, 3)``: how much of the detector's box the reported pose's box (of its
+    ``projected`` keypoints) misses (1 - IoU; 1 with no pose), the log of the box's
+    width over the image's, and the share of the keypoints that are confident and
+    within :data:`INLIER_SHARE_OF_BOX` of the box width of their projection."""
+    from satpose.geometry.projection import pixel_box
     from satpose.metrics import bbox_iou
 
     box = np.asarray(result["box"], dtype=np.float64)
@@ -122,14 +128,13 @@ def _box_evidence(result: Mapping, cameras, spacecraft) -> np.ndarray:
     for i, cam in enumerate(cameras):
         width = max(float(box[i, 2] - box[i, 0]), 1.0) if np.isfinite(box[i]).all() else 1.0
         out[i, 1] = np.log(width / cam.width)
-        q, r = np.asarray(result["q"][i]), np.asarray(result["r"][i])
-        if not (np.isfinite(q).all() and np.isfinite(r).all() and r[2] > 0):
+        if not np.isfinite(projected[i]).all():  # no pose
             continue
-        pb = pose_box(spacecraft.keypoints, q, r, cam)
+        pb = pixel_box(projected[i], cam)
         if np.isfinite(pb).all() and np.isfinite(box[i]).all():
             out[i, 0] = 1.0 - float(bbox_iou(box[i], pb))
         if uv is not None:
-            d = np.linalg.norm(project_points(spacecraft.keypoints, q, r, cam) - uv[i], axis=1)
+            d = np.linalg.norm(projected[i] - uv[i], axis=1)
             out[i, 2] = np.mean((d < INLIER_SHARE_OF_BOX * width) & (conf[i] >= 0.1))
     return out
 
@@ -164,16 +169,19 @@ def features(result: Mapping, cameras=None, spacecraft=None) -> np.ndarray:
         qk = np.asarray(poses["keypoints"][0], dtype=np.float64)
         found = np.isfinite(qk).all(1)
         out[:, 9] = 180.0  # keypoints-only PnP found no pose: the worst
-        out[found, 9] = _angle_deg(qk[found], q[found]) if found.any() else 0.0
-    if cameras is not None and spacecraft is None:
-        from satpose.spacecraft import builtin
+        if found.any():
+            out[found, 9] = _angle_deg(qk[found], q[found])
+    if cameras is not None:
+        if spacecraft is None:
+            from satpose.spacecraft import builtin
 
-        spacecraft = builtin("tango")
-    if cameras is not None and "keypoints" in result:
-        out[:, 7:9] = _pose_fit(result, cameras, spacecraft)
-        out[:, 7] = np.minimum(np.nan_to_num(out[:, 7], nan=1e3), 1e3)  # no fit: worst
-    if cameras is not None and "box" in result:
-        out[:, 10:13] = _box_evidence(result, cameras, spacecraft)
+            spacecraft = builtin("tango")
+        projected = _projected(result, cameras, spacecraft.keypoints)
+        if "keypoints" in result:
+            out[:, 7:9] = _pose_fit(result, cameras, spacecraft, projected)
+            out[:, 7] = np.minimum(np.nan_to_num(out[:, 7], nan=1e3), 1e3)  # no fit: worst
+        if "box" in result:
+            out[:, 10:13] = _box_evidence(result, cameras, projected)
     if "keypoint_spread" in result:  # with test-time turns
         spread = np.asarray(result["keypoint_spread"], dtype=np.float64)
         out[:, 13], out[:, 14] = spread.mean(1), (spread > SPREAD_HIGH).mean(1)

@@ -129,7 +129,7 @@ def warp_targets(
 
     Exact where the body origin lies on the optical axis; elsewhere the turn is about
     the crop's centre, not the origin's ray, so the view is off by the ray's tilt
-    (tests/test_pose_param.py measures it). Written here because the targets are
+    (tests/model/test_pose_param.py measures it). Written here because the targets are
     satpose's own crop-relative parametrisation."""
     m = np.asarray(affine, dtype=np.float64)
     t = np.asarray(t_param, dtype=np.float64).reshape(3)

@@ -42,7 +42,7 @@ def warped_pose_targets(
     then the pose refined to put the ``body`` keypoints (K, 3) on their warped pixels
     ``kp`` (K, 2, crop pixels). A 2-D turn of an off-centre view is no rigid view; the
     refined pose is the nearest one (on the crop-training warps, the keypoints' worst
-    distance from their warped pixels: median 0.54 px of 160 against 0.92 px unrefined;
+    distance from their warped pixels: median 0.544 px of 160 against 0.916 px unrefined;
     tests/model/test_pose_param.py)."""
     from satpose.geometry.pnp import refine_pose
     from satpose.model.pose_param import decode_pose, warp_targets

@@ -49,11 +49,10 @@ def _freeze(pose, detector, parts: Sequence[str], train_detector: bool) -> tuple
     ``detector``) and of the detector when the data does not train it. Returns the
     frozen modules."""
     heads = getattr(pose, "HEAD_MODULES", {})
-    in_heads = {m for mods in heads.values() for m in mods}
     frozen: list[torch.nn.Module] = []
     for part in parts:
         if part == "backbone":
-            frozen += [m for name, m in pose.named_children() if name not in in_heads]
+            frozen += _backbone_modules(pose)
         elif part != "detector":
             if not all(hasattr(pose, m) for m in heads.get(part, ("?",))):
                 raise SatposeError(f"optim.freeze: the pose network has no {part} head")
@@ -65,11 +64,12 @@ def _freeze(pose, detector, parts: Sequence[str], train_detector: bool) -> tuple
     return tuple(frozen)
 
 
-def _backbone_parameters(pose) -> list[torch.nn.Parameter]:
-    """The pose network's parameters outside its heads (its ``HEAD_MODULES``)."""
+def _backbone_modules(pose) -> list[torch.nn.Module]:
+    """The pose network's modules outside its heads (its ``HEAD_MODULES``): what
+    ``optim.freeze: [backbone]`` keeps and ``optim.backbone_lr`` trains."""
     heads = getattr(pose, "HEAD_MODULES", {})
     in_heads = {m for mods in heads.values() for m in mods}
-    return [p for name, m in pose.named_children() if name not in in_heads for p in m.parameters()]
+    return [m for name, m in pose.named_children() if name not in in_heads]
 
 
 def _finite_module(m: torch.nn.Module) -> bool:
@@ -139,7 +139,7 @@ class Networks:
         det_lr, bb_lr = cfg.optim.detector_lr, cfg.optim.backbone_lr
         main, extra = list(pose.parameters()), []
         if bb_lr is not None:
-            backbone = _backbone_parameters(pose)
+            backbone = [p for m in _backbone_modules(pose) for p in m.parameters()]
             ids = {id(p) for p in backbone}
             main = [p for p in main if id(p) not in ids]
             extra.append((backbone, bb_lr))
