@@ -230,20 +230,28 @@ def keypoint_net(source: str):
     return net
 
 
-def hard_crops(net, crops: CropSet, max_px: float, min_good: int) -> np.ndarray:
+def hard_crops(net, crops: CropSet, max_px: float, min_good: int, chunk: int = 1000) -> np.ndarray:
     """Indices of the crops on which the pose network ``net`` (no test-time aids) puts
     fewer than ``min_good`` keypoints within ``max_px`` crop pixels of the truth
     (keypoints outside the crop never count): too few for a PnP pose where the
-    pipeline asks for 6 inliers within 4 crop pixels."""
+    pipeline asks for 6 inliers within 4 crop pixels. Decoded ``chunk`` crops at a
+    time: the heatmaps of a whole crop folder do not fit in memory."""
     from satpose.model.heatmaps import decode_heatmaps
 
     mode = net.training
     net.eval()
     try:
-        hm = network_outputs(net, crops.images)["heatmaps"]
+        uv = np.concatenate(
+            [
+                decode_heatmaps(
+                    network_outputs(net, crops.images[i : i + chunk])["heatmaps"],
+                    net.heatmap_stride,
+                )[0]
+                for i in range(0, len(crops.images), chunk)
+            ]
+        )
     finally:
         net.train(mode)
-    uv, _ = decode_heatmaps(hm, net.heatmap_stride)
     close = np.linalg.norm(uv - crops.kp, axis=-1) <= max_px
     good = (_inside(crops.kp, crops.size) & close).sum(1)
     return np.flatnonzero(good < min_good)

@@ -199,6 +199,8 @@ def test_mining_repeats_the_crops_whose_keypoints_are_off(tmp_path, crop_sets, t
     net = keypoint_net(str(kp))
     crops = cd.read_crops(train_dir)
     hard = hard_crops(net, crops, max_px=10.0, min_good=3)
+    # decoded a few crops at a time (memory), the same crops found
+    assert hard_crops(net, crops, max_px=10.0, min_good=3, chunk=3).tolist() == hard.tolist()
     inside = ((crops.kp >= -0.5) & (crops.kp <= 47.5)).all(-1).sum(1)
     assert set(hard) >= set(np.flatnonzero(inside < 3))  # too few inside: always hard
     assert len(hard_crops(net, crops, max_px=1e9, min_good=1)) == int((inside < 1).sum())
