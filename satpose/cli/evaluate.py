@@ -47,6 +47,14 @@ def command(
             "--overwrite", help="Replace the result already in the output folder, if any."
         ),
     ] = False,
+    first: Annotated[
+        int | None,
+        typer.Option(
+            min=1,
+            help="Score only the split's first N images (a quick look: its scores are "
+            "of those N alone, not of the split).",
+        ),
+    ] = None,
     device: Device = "cpu",
     batch_size: BatchSize = 16,
     strict: Strict = False,
@@ -72,7 +80,7 @@ def command(
 
     res = evaluate_run(
         run, data, split=split, domain=domain, hist_match=hist_match, out=out, device=device,
-        batch_size=batch_size, strict=strict, tta=tta, overwrite=overwrite,
+        batch_size=batch_size, strict=strict, tta=tta, overwrite=overwrite, first=first,
     )  # fmt: skip
     _print_result(res)
     if res.failed:

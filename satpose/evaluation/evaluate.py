@@ -73,6 +73,7 @@ def evaluate_run(
     strict: bool = False,
     tta: bool | None = None,
     overwrite: bool = True,
+    first: int | None = None,
 ) -> EvalResult:
     """Score ``run`` (a run folder, a shipped model's name or an export folder, resolved
     once: :func:`~satpose.inference.load.load_pipeline`) on a split of dataset ``data``;
@@ -82,7 +83,8 @@ def evaluate_run(
     ``tta`` turns test-time augmentation on or off (None: the run's settings). Without
     ``overwrite``, a folder that already holds a result is a SatposeError, raised
     before any image is scored (``satpose evaluate`` without ``--overwrite``). A
-    dataset of another spacecraft than the model's is a SatposeError naming ``data``."""
+    dataset of another spacecraft than the model's is a SatposeError naming ``data``.
+    ``first``: only the split's first N posed images (in label-file order)."""
     from satpose.data.layout import Dataset
     from satpose.data.validate import check_images, describe_problems
     from satpose.inference.load import load_pipeline, resolve_model
@@ -97,7 +99,9 @@ def evaluate_run(
     if write and not overwrite:
         refuse_overwrite(out_dir, given=out is not None)
     sp = ds.split(name)
-    labels = [lb for lb in sp.labels if lb.has_pose]
+    if first is not None and first < 1:
+        raise SatposeError(f"first: {first} images; give 1 or more")
+    labels = [lb for lb in sp.labels if lb.has_pose][:first]
     if not labels:
         raise SatposeError(f"{sp.label_file}: no poses to score against")
     path_of = {str(sp.image_path(lb)): lb.filename for lb in labels}
@@ -115,6 +119,8 @@ def evaluate_run(
     )  # fmt: skip
     summary["split"], summary["dataset"] = name, str(data)
     summary["hist_match"] = bool(hist_match)
+    if first is not None:
+        summary["first"] = int(first)
     if not write:
         return EvalResult(summary, rows, None, name, failed)
     write_per_image_csv(out_dir / "per_image.csv", rows)

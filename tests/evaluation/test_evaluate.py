@@ -80,6 +80,15 @@ def test_evaluate_writes_documented_layouts(trained, tmp_path):
     np.testing.assert_allclose(b_gt, np.stack([lb.extra["bbox"] for lb in labels]))
     assert all(math.isfinite(v) for v in r_est.ravel())
 
+    # --first: the split's first images alone, scored as in the whole split
+    part = evaluate_run(run, data, split="validation", progress=False, write=False, first=2)
+    assert part.summary["n"] == 2 and part.summary["first"] == 2
+    assert [r["filename"] for r in part.rows] == [r["filename"] for r in rows[:2]]
+    for a, b in zip(part.rows, rows[:2], strict=True):
+        assert float(a["e_rot_deg"]) == pytest.approx(b["e_rot_deg"], abs=1e-6)
+    with pytest.raises(SatposeError, match="first: 0"):
+        evaluate_run(run, data, split="validation", progress=False, first=0)
+
 
 def test_evaluate_cli_and_errors(trained, tmp_path, capsys):
     from satpose.cli import app
@@ -92,6 +101,10 @@ def test_evaluate_cli_and_errors(trained, tmp_path, capsys):
     assert "Proposed (paper)" in text and "SPEED score" in text and "satpose" in text
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["hist_match"] is True and metrics["split"] == "synthetic/validation"
+    assert "first" not in metrics
+    args = ["evaluate", str(run), str(data), "--first", "1", "--out", str(tmp_path / "e1")]
+    app(args, standalone_mode=False)
+    assert json.loads((tmp_path / "e1" / "metrics.json").read_text())["n"] == 1
     with pytest.raises(SatposeError, match="no poses"):
         evaluate_run(run, data, domain="lightbox", progress=False)  # unlabelled test split
     with pytest.raises(SatposeError, match="not found"):
