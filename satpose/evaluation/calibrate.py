@@ -84,9 +84,7 @@ def calibrate(
     if not 0.0 <= max_false < 1.0:
         raise SatposeError(f"--max-false {max_false}: a share in [0, 1)")
     loaded = load_pipeline(model, device=device, calibrated=False)
-    source = loaded.source
-    if out is None:
-        out = Path(f"{source.name}-calibration") if source.kind == "shipped" else source.folder
+    out = loaded.source.calibration_dir if out is None else out
     parts = [_evidence(loaded, Path(d), split, batch_size, progress) for d in data]
     x, e_rot = np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
     try:

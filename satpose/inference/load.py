@@ -38,22 +38,28 @@ class ModelSource:
     folder: Path
     kind: Kind
 
+    def _written(self, what: str, inside: Path) -> Path:
+        """``inside`` for a run or export; for a shipped model (inside the installed
+        package, not to be written into) ``NAME-<what>`` in the working directory."""
+        return Path(f"{self.folder.name}-{what}") if self.kind == "shipped" else inside
+
     @property
     def eval_root(self) -> Path:
-        """Where ``satpose evaluate`` writes ``<split>/`` by default: ``FOLDER/eval``; for
-        a shipped model (inside the installed package) ``NAME-eval`` in the working
-        directory."""
-        if self.kind == "shipped":
-            return Path(f"{self.folder.name}-eval")
-        return self.folder / "eval"
+        """Where ``satpose evaluate`` writes ``<split>/`` by default: ``FOLDER/eval``,
+        ``NAME-eval`` for a shipped model."""
+        return self._written("eval", self.folder / "eval")
 
     @property
     def report_dir(self) -> Path:
         """``satpose report``'s default folder: ``FOLDER/report``, ``NAME-report`` for a
         shipped model."""
-        if self.kind == "shipped":
-            return Path(f"{self.folder.name}-report")
-        return self.folder / "report"
+        return self._written("report", self.folder / "report")
+
+    @property
+    def calibration_dir(self) -> Path:
+        """Where ``satpose calibrate`` writes ``calibration.json`` by default: the folder
+        itself, ``NAME-calibration`` for a shipped model."""
+        return self._written("calibration", self.folder)
 
 
 def resolve_model(model: str | Path | ModelSource, *, results: bool = False) -> ModelSource:

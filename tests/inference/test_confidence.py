@@ -222,11 +222,13 @@ def test_the_pipeline_applies_a_calibration_to_confidence_and_flags():
 def test_calibrate_fits_on_labelled_images_and_writes_the_file(
     speed_dataset, tmp_path, monkeypatch
 ):
+    from pathlib import Path
     from types import SimpleNamespace
 
     from satpose.data.layout import Dataset
     from satpose.evaluation import calibrate as cal_mod
     from satpose.geometry.quaternion import multiply
+    from satpose.inference.load import ModelSource
 
     labels = {lb.filename: lb for lb in Dataset.open(speed_dataset).split("test").labels}
     order = iter(labels.values())
@@ -244,7 +246,7 @@ def test_calibrate_fits_on_labelled_images_and_writes_the_file(
             method = np.where(wrong, "transformer", "fused").astype(object)
             return {"q": q, "r": np.stack([lb.r for lb in lbs]), "method": method}
 
-    source = SimpleNamespace(kind="run", folder=tmp_path, name="run")
+    source = ModelSource("run", tmp_path, "run")
     loaded = SimpleNamespace(pipeline=Scripted(), source=source)
     monkeypatch.setattr("satpose.inference.load.load_pipeline", lambda *a, **k: loaded)
     res = cal_mod.calibrate("run", [speed_dataset], split="test", progress=False)
@@ -252,6 +254,15 @@ def test_calibrate_fits_on_labelled_images_and_writes_the_file(
     assert res.calibration.n == len(labels) and res.calibration.n_wrong == (len(labels) + 2) // 3
     assert res.calibration.tpr == 1.0 and res.calibration.fpr == 0.0
     assert cf.Calibration.load(tmp_path) == res.calibration
+    # a shipped model's folder is not written into: NAME-calibration/ in the working dir
+    work = tmp_path / "work"
+    work.mkdir()
+    monkeypatch.chdir(work)
+    order = iter(labels.values())
+    loaded.source = ModelSource("tango-quick", tmp_path / "tango-quick", "shipped")
+    res = cal_mod.calibrate("tango-quick", [speed_dataset], split="test", progress=False)
+    assert res.path == Path("tango-quick-calibration") / cf.FILE
+    assert (work / "tango-quick-calibration" / cf.FILE).is_file()
 
 
 def test_a_run_s_calibration_travels_to_evaluate_and_the_export(tiny_run, tmp_path):
