@@ -32,7 +32,8 @@ def _test_time(cfg) -> str:
             parts.append(f"crops in {kp.tta_turns} turns")
         if kp.retry_crop_scales:
             scales = ", ".join(f"{s:g}x" for s in kp.retry_crop_scales)
-            parts.append(f"a second crop at {scales} the box where PnP finds no pose")
+            what = "a second crop" if len(kp.retry_crop_scales) == 1 else "more crops, in turn,"
+            parts.append(f"{what} at {scales} the box where PnP finds no pose")
         if kp.recrop:
             parts.append("a second crop about the pose's own box")
     return "; ".join(parts) or "none"

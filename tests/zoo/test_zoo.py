@@ -87,9 +87,8 @@ def test_shipped_model_predicts_lists_and_fine_tunes(
     res = runner.invoke(app, ["models"])
     assert res.exit_code == 0 and "tango-test: a test model" in res.output
     # the quick preset's test-time aids, in words
-    assert "test-time: detector inputs also mirrored; crops in 4 turns; a second crop at 1.1x" in (
-        res.output
-    )
+    aids = "test-time: detector inputs also mirrored; crops in 4 turns; more crops, in turn, at "
+    assert aids + "1.1x, 2x the box where PnP finds no pose" in res.output
     res = runner.invoke(app, ["predict", "tango-test", str(data / "images" / "test"), "--out", "p"])
     assert res.exit_code == 0, res.output
     assert len((tmp_path / "p.csv").read_text().splitlines()) == 2

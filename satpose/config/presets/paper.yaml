@@ -30,7 +30,7 @@ model:
       channels: 96
       sigma: 6.0
       tta_turns: 4  # test-time quarter-turns of each crop (docs/model.md)
-      retry_crop_scales: [1.1]  # a second crop where PnP finds no pose (docs/model.md)
+      retry_crop_scales: [1.1, 2.0]  # second crops where PnP finds no pose (docs/model.md)
       recrop: true  # and a second crop about each pose's own box (docs/model.md)
     level_t: 3
     level_r: 4

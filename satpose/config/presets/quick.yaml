@@ -36,7 +36,7 @@ model:
       tta_turns: 4
       # an image on which PnP finds no pose is cropped again at 1.1x the box: on 300
       # images of seed 5151 PnP then found a pose on 259 against 240, 4.57 -> 4.16 deg
-      retry_crop_scales: [1.1]
+      retry_crop_scales: [1.1, 2.0]
       # then every image cropped again about its pose's own box (the keypoints
       # projected under it), the pose of lower reprojection error kept: on the same
       # 300 images 3.75 -> 3.27 deg, 1.30 -> 1.29 %, the same 7.7 % flips

@@ -36,6 +36,7 @@ model:
       tta_turns: 4
       retry_crop_scales:
       - 1.1
+      - 2.0
       recrop: true
     backbone: mobilenetv3_small_100
     in_chans: 1
