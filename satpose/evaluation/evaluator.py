@@ -87,7 +87,9 @@ def evaluate_labels(
     bs = batch_size or (int(cfg.data.batch_size) if cfg is not None else 16)
     modes = [m.training for m in modules]
     keys = ("q", "r", "box", "box_coarse", "box_pose", "det_ms", "pose_ms")
-    parts: dict[str, list] = {k: [] for k in (*keys, "gt", "method", "width", "flagged")}
+    parts: dict[str, list] = {
+        k: [] for k in (*keys, "gt", "method", "width", "flagged", "confidence")
+    }
     per_method: dict[str, list] = {}
     try:
         for m in modules:
@@ -105,6 +107,9 @@ def evaluate_labels(
                 parts["gt"].append(true_boxes(chunk, imgs, camera, body))
                 parts["width"].append(np.array([im.shape[1] for im in imgs], float))
                 parts["flagged"].append(np.asarray(res.get("flagged", np.zeros(len(chunk), bool))))
+                parts["confidence"].append(
+                    np.asarray(res.get("confidence", np.full(len(chunk), np.nan)))
+                )
                 bar.update(len(chunk))
     finally:
         for m, mode in zip(modules, modes, strict=True):
@@ -113,6 +118,10 @@ def evaluate_labels(
     names = [lb.filename for lb in labels]
     q_gt, r_gt = np.stack([lb.q for lb in labels]), np.stack([lb.r for lb in labels])
     rows = per_image_table(names, cat["q"], cat["r"], q_gt, r_gt, cat["box"], cat["gt"])
+    for row, method, conf, flag in zip(
+        rows, cat["method"], cat["confidence"], cat["flagged"], strict=True
+    ):
+        row.update(method=str(method), confidence=float(conf), flagged=float(bool(flag)))
     summary = summarize(rows)
     if len(per_method) > 1 or (per_method and "transformer" not in per_method):
         # one summary per method on the same images and boxes (Table II's rows)

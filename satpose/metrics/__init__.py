@@ -4,6 +4,7 @@ the per-image table and its summary, and the paper's Table II."""
 from satpose.metrics.per_image import (
     BLOCKS,
     PER_IMAGE_COLUMNS,
+    PIPELINE_COLUMNS,
     TEXT_COLUMNS,
     PerImage,
     per_image_table,
@@ -45,6 +46,7 @@ __all__ = [
     "BLOCKS",
     "PAPER_TABLE2",
     "PER_IMAGE_COLUMNS",
+    "PIPELINE_COLUMNS",
     "SPEEDPLUS_ROT_THRESHOLD_DEG",
     "SPEEDPLUS_T_REL_THRESHOLD",
     "TABLE2_COLUMNS",

@@ -4,7 +4,9 @@ and :class:`PerImage`, the same table as column arrays.
 The layout is a shared contract of ``docs/architecture.md``. To add a column: name it
 in :data:`PER_IMAGE_COLUMNS` (and in :data:`TEXT_COLUMNS` when it is not a number)
 and fill it in :func:`per_image_table`; the writer, the reader, :class:`PerImage`
-and the grouped summaries (:func:`satpose.metrics.summarize_by`) follow.
+and the grouped summaries (:func:`satpose.metrics.summarize_by`) follow. What the
+pipeline says of each image (:data:`PIPELINE_COLUMNS`) follows them where the rows
+have it, so tables without it (older files, poses scored alone) still read.
 """
 
 from __future__ import annotations
@@ -46,8 +48,12 @@ PER_IMAGE_COLUMNS: tuple[str, ...] = (
     "score_speed", "score_speedplus", "distance_m",
 )  # fmt: skip
 
+#: Optional columns after those: the method that gave the reported pose, the
+#: pipeline's confidence and its flag (1: likely wrong, 0: not; empty: no estimate).
+PIPELINE_COLUMNS: tuple[str, ...] = ("method", "confidence", "flagged")
+
 #: Columns that hold text; every other column is a float (NaN: no value).
-TEXT_COLUMNS: frozenset[str] = frozenset({"filename"})
+TEXT_COLUMNS: frozenset[str] = frozenset({"filename", "method"})
 
 
 def per_image_table(
@@ -96,6 +102,13 @@ def per_image_table(
     ]
 
 
+def _cell(row: Mapping[str, Any], column: str) -> Any:
+    """``row[column]``; a pipeline column the row lacks is empty (text) or NaN."""
+    if column in PIPELINE_COLUMNS and column not in row:
+        return "" if column in TEXT_COLUMNS else math.nan
+    return row[column]
+
+
 def _fmt(x: Any) -> str:
     x = float(x)
     return "" if math.isnan(x) else repr(x)  # repr: shortest text that reads back exactly
@@ -104,15 +117,20 @@ def _fmt(x: Any) -> str:
 def write_per_image_csv(path: str | Path, rows: Sequence[Mapping[str, Any]]) -> None:
     """Write ``per_image.csv`` atomically (temp file in the same folder, then rename).
 
-    NaN is written as an empty field; floats round-trip exactly.
+    NaN is written as an empty field; floats round-trip exactly. The
+    :data:`PIPELINE_COLUMNS` any row has are written too (empty where a row lacks one).
     """
+    extra = [c for c in PIPELINE_COLUMNS if any(c in row for row in rows)]
+    columns = [*PER_IMAGE_COLUMNS, *extra]
+
+    def field(row: Mapping[str, Any], c: str) -> str:
+        return str(_cell(row, c)) if c in TEXT_COLUMNS else _fmt(_cell(row, c))
+
     with atomic_path(path) as tmp, open(tmp, "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(PER_IMAGE_COLUMNS)
+        w.writerow(columns)
         for row in rows:
-            w.writerow(
-                [str(row[c]) if c in TEXT_COLUMNS else _fmt(row[c]) for c in PER_IMAGE_COLUMNS]
-            )
+            w.writerow([field(row, c) for c in columns])
 
 
 def _parse(value: str | None) -> float:
@@ -130,15 +148,16 @@ def read_per_image_csv(path: str | Path) -> list[dict[str, Any]]:
     try:
         with path.open(newline="") as f:
             reader = csv.DictReader(f)
-            missing = [c for c in PER_IMAGE_COLUMNS if c not in (reader.fieldnames or [])]
+            have = reader.fieldnames or []
+            missing = [c for c in PER_IMAGE_COLUMNS if c not in have]
             if missing:
                 raise SatposeError(f"{path}: not a per-image table (missing {', '.join(missing)})")
+            columns = [*PER_IMAGE_COLUMNS, *(c for c in PIPELINE_COLUMNS if c in have)]
             rows = []
             for line, rec in enumerate(reader, start=2):
                 try:
                     row = {
-                        c: (rec[c] or "") if c in TEXT_COLUMNS else _parse(rec[c])
-                        for c in PER_IMAGE_COLUMNS
+                        c: (rec[c] or "") if c in TEXT_COLUMNS else _parse(rec[c]) for c in columns
                     }
                 except ValueError as e:
                     raise SatposeError(f"{path}: line {line}: bad number ({e})") from e
@@ -178,7 +197,8 @@ class PerImage:
         if isinstance(table, Mapping):
             return cls({k: _as_column(k, v) for k, v in table.items()})
         names = list(table[0]) if len(table) else list(PER_IMAGE_COLUMNS)
-        return cls({k: _as_column(k, [row[k] for row in table]) for k in names})
+        names += [c for c in PIPELINE_COLUMNS if c not in names and any(c in r for r in table)]
+        return cls({k: _as_column(k, [_cell(row, k) for row in table]) for k in names})
 
     @classmethod
     def read(cls, path: str | Path) -> PerImage:

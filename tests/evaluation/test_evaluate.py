@@ -16,6 +16,7 @@ pytest.importorskip("timm")
 from satpose.errors import SatposeError  # noqa: E402
 from satpose.metrics import (  # noqa: E402
     PER_IMAGE_COLUMNS,
+    PIPELINE_COLUMNS,
     bbox_iou,
     read_per_image_csv,
     rotation_error_deg,
@@ -50,10 +51,16 @@ def test_evaluate_writes_documented_layouts(trained, tmp_path):
     res = evaluate_run(run, data, split="validation", progress=False)
     assert res.out_dir == run / "eval" / "synthetic_validation"
     header = (res.out_dir / "per_image.csv").read_text().splitlines()[0].split(",")
-    assert header == list(PER_IMAGE_COLUMNS)
+    assert header == [*PER_IMAGE_COLUMNS, *PIPELINE_COLUMNS]
     metrics = json.loads((res.out_dir / "metrics.json").read_text())
     assert metrics.keys() >= METRICS_KEYS and set(metrics["table2"]) == TABLE2_KEYS
     assert metrics["n"] == 3 and metrics["split"] == "synthetic/validation"
+    # each image's method, confidence and flag: the same as the summary's counts
+    back = read_per_image_csv(res.out_dir / "per_image.csv")
+    methods = [r["method"] for r in back]
+    assert {m: methods.count(m) for m in set(methods)} == metrics["method_counts"]
+    assert sum(r["flagged"] for r in back) == metrics["n_flagged"]
+    assert all(r["flagged"] in (0.0, 1.0) and 0.0 <= r["confidence"] <= 1.0 for r in back)
 
     # recompute every number from the arrays in the CSV with satpose.metrics
     rows = read_per_image_csv(res.out_dir / "per_image.csv")

@@ -14,6 +14,7 @@ from satpose.geometry import quat_from_axis_angle, random_quaternions
 from satpose.metrics import (
     PAPER_TABLE2,
     PER_IMAGE_COLUMNS,
+    PIPELINE_COLUMNS,
     TABLE2_HEADER,
     PerImage,
     format_number,
@@ -160,6 +161,22 @@ def test_per_image_csv_round_trip(tmp_path):
         assert a["filename"] == b["filename"]
         for c in PER_IMAGE_COLUMNS[1:]:
             assert (math.isnan(a[c]) and math.isnan(b[c])) or a[c] == b[c], c  # exact
+    assert summarize(back) == summarize(rows)
+    assert not any(c in b for b in back for c in PIPELINE_COLUMNS)  # none written
+
+
+def test_pipeline_columns_follow_where_rows_have_them(tmp_path):
+    rows = per_image_table(*_example()[:5])
+    rows[0].update(method="fused", confidence=0.75, flagged=0.0)
+    rows[1].update(method="transformer", confidence=0.125, flagged=1.0)
+    path = tmp_path / "per_image.csv"
+    write_per_image_csv(path, rows)  # the third row has none: empty fields
+    assert path.read_text().splitlines()[0].split(",")[-3:] == list(PIPELINE_COLUMNS)
+    back = read_per_image_csv(path)
+    assert [b["method"] for b in back] == ["fused", "transformer", ""]
+    assert [b["confidence"] for b in back][:2] == [0.75, 0.125]
+    assert [b["flagged"] for b in back][:2] == [0.0, 1.0]
+    assert math.isnan(back[2]["confidence"]) and math.isnan(back[2]["flagged"])
     assert summarize(back) == summarize(rows)
 
 
