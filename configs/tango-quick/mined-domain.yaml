@@ -2,7 +2,8 @@
 # stage across looks (keypoints-domain.yaml): the crops of the mixed-look folder on
 # which the starting weights put fewer than 6 keypoints within 4 px are repeated twice
 # more, with keypoints-domain.yaml's background swaps, tone curves and warps; the
-# transformer head kept as it is. 3,000 steps of 32 at 5e-4.
+# transformer head kept as it is. 3,000 steps of 32 at 5e-4. Measured, not kept: it
+# does not give back what the trained look loses (docs/training.md).
 #
 #   satpose train CROPS --config configs/tango-quick/mined-domain.yaml \
 #       --weights KEYPOINT_STAGE_RUN --set data.backgrounds=BACKGROUNDS --out RUN
