@@ -6,12 +6,12 @@ fallback (PnP found none), PnP's reprojection error and the keypoints' heatmap
 confidences, the detector's confidence, how far the transformer's pose lies from the
 reported one (in attitude and in position), how well the reported pose explains the
 keypoints, and how much better than the same pose turned half about the body's z
-axis (the Tango body's near symmetry, behind most flips), how far the keypoints-only
-PnP pose lies from it, how much of the detector's box the pose's box misses, the box's
-size, the share of keypoints that are confident inliers of the reported pose, and
-how far apart the test-time turns of the crop put the keypoints (mean, and the share
-of keypoints they disagree on by more than :data:`SPREAD_HIGH` of the crop). A
-wrong pose shows in them: a fallback, keypoints that are unsure or do not fit, a
+axis (the Tango body's near symmetry, about which most of PnP's flips turn), how far
+the keypoints-only PnP pose lies from it, how much of the detector's box the pose's
+box misses, the box's size, the share of keypoints that are confident inliers of the
+reported pose, and how far apart the test-time turns of the crop put the keypoints
+(mean, and the share of keypoints they disagree on by more than :data:`SPREAD_HIGH`
+of the crop). A wrong pose shows in them: a fallback, keypoints that are unsure or do not fit, a
 transformer that disagrees with PnP, a pose that does not fill the box. :func:`fit`
 fits the logistic model (SciPy's L-BFGS on the penalised log-loss: a few dozen
 numbers, no library's model needed) and picks the threshold that flags as many wrong
