@@ -122,16 +122,18 @@ def row(name: str, bg: str, s: dict, ref: float | None) -> dict:
 
 def flag_counts(flags: dict | None, n: int) -> dict:
     """What ``flagged`` caught (a calibrated model's ``metrics.json`` ``flags``): the
-    images over its angle, those flagged among them, and the same for the others."""
+    images over its angle, those flagged among them, and the same for the others (an
+    older file without the counts: from its shares)."""
     if not flags or flags.get("flagged_wrong") is None:
         return {}
     n_wrong = flags["n_wrong"]
-    return {
-        "n_wrong": n_wrong,
-        "flagged_wrong_n": round(flags["flagged_wrong"] * n_wrong),
-        "n_right": n - n_wrong,
-        "flagged_right_n": round((flags["flagged_right"] or 0.0) * (n - n_wrong)),
-    }
+    if "n_flagged_wrong" in flags:
+        fw, n_right, fr = flags["n_flagged_wrong"], flags["n_right"], flags["n_flagged_right"]
+    else:
+        n_right = n - n_wrong
+        fw = round(flags["flagged_wrong"] * n_wrong)
+        fr = round((flags["flagged_right"] or 0.0) * n_right)
+    return {"n_wrong": n_wrong, "flagged_wrong_n": fw, "n_right": n_right, "flagged_right_n": fr}
 
 
 def pooled_flags(rows: list[dict]) -> str | None:
@@ -142,8 +144,8 @@ def pooled_flags(rows: list[dict]) -> str | None:
     w, fw = sum(r["n_wrong"] for r in alls), sum(r["flagged_wrong_n"] for r in alls)
     g, fg = sum(r["n_right"] for r in alls), sum(r["flagged_right_n"] for r in alls)
     return (
-        f"flagged over all domains: {fw} of the {w} poses over its angle ({fw / max(w, 1):.1%}, "
-        f"target >= 80 %), {fg} of the {g} others ({fg / max(g, 1):.1%}, target <= 5 %)"
+        f"flagged over all domains: {fw} of the {w} poses over its angle ({fw / max(w, 1):.2%}, "
+        f"target >= 80 %), {fg} of the {g} others ({fg / max(g, 1):.2%}, target <= 5 %)"
     )
 
 

@@ -144,7 +144,7 @@ def evaluate_labels(
 def flag_summary(flagged: np.ndarray, e_rot_deg: np.ndarray, target_deg: float = 10.0) -> dict:
     """What ``flagged`` caught: of the images whose rotation error is over
     ``target_deg`` (wrong poses) the share flagged, and of the others the share flagged
-    (None where there are none)."""
+    (None where there are none), and the counts behind both shares."""
     flagged = np.asarray(flagged, dtype=bool)
     wrong = np.nan_to_num(np.asarray(e_rot_deg, dtype=np.float64), nan=180.0) > target_deg
     return {
@@ -152,6 +152,9 @@ def flag_summary(flagged: np.ndarray, e_rot_deg: np.ndarray, target_deg: float =
         "n_wrong": int(wrong.sum()),
         "flagged_wrong": float(flagged[wrong].mean()) if wrong.any() else None,
         "flagged_right": float(flagged[~wrong].mean()) if (~wrong).any() else None,
+        "n_right": int((~wrong).sum()),
+        "n_flagged_wrong": int(flagged[wrong].sum()),
+        "n_flagged_right": int(flagged[~wrong].sum()),
     }
 
 

@@ -204,3 +204,22 @@ def test_pose_box_summary_by_hand():
     # IoUs 0.5 (pose), 1.0 (the detector's: no pose box), 0.0 (pose); the 4th has no truth
     assert s == {"n_pose": 3, "mean_iou": 0.5, "median_iou": 0.5, "share_iou_under_half": 1 / 3}
     assert pose_box_summary(np.full((4, 4), np.nan), det, gt) is None
+
+
+def test_flag_summary_by_hand():
+    """Shares and the counts behind them; a NaN rotation error counts as wrong."""
+    from satpose.evaluation.evaluator import flag_summary
+
+    flagged = np.array([True, False, True, False, False, True, False])
+    e_rot = np.array([50.0, 12.0, np.nan, 3.0, 10.0, 1.0, 0.5])  # wrong: 0, 1, 2
+    s = flag_summary(flagged, e_rot)
+    assert s == {
+        "target_deg": 10.0,
+        "n_wrong": 3,
+        "flagged_wrong": 2 / 3,
+        "flagged_right": 1 / 4,
+        "n_right": 4,
+        "n_flagged_wrong": 2,
+        "n_flagged_right": 1,
+    }
+    assert flag_summary(flagged[3:], e_rot[3:])["flagged_wrong"] is None
