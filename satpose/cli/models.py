@@ -34,6 +34,9 @@ def _test_time(cfg) -> str:
             scales = ", ".join(f"{s:g}x" for s in kp.retry_crop_scales)
             what = "a second crop" if len(kp.retry_crop_scales) == 1 else "more crops, in turn,"
             parts.append(f"{what} at {scales} the box where PnP finds no pose")
+        if kp.retry_coarse_scales:
+            scales = ", ".join(f"{s:g}x" for s in kp.retry_coarse_scales)
+            parts.append(f"then at {scales} the coarse pass's box")
         if kp.recrop:
             parts.append("a second crop about the pose's own box")
     return "; ".join(parts) or "none"

@@ -208,6 +208,7 @@ def export_run(
             "outputs": {k: OUTPUT_DOCS[k] for k in names},
             "tta_turns": settings.pose_turns,
             "retry_crop_scales": list(settings.retry_crop_scales),
+            "retry_coarse_scales": list(settings.retry_coarse_scales),
             "recrop": settings.recrop,
             "decoding": settings.keypoints.to_dict(),
         },

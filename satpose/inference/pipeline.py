@@ -46,7 +46,8 @@ class PipelineSettings:
     JSON), and the test-time augmentation (:mod:`satpose.inference.tta`): the
     detector's inputs also mirrored (``detector_flips``), the pose network's crops
     also turned by ``pose_turns`` quarter-turns (1: none); the second crops where PnP
-    failed (``retry_crop_scales``) and about each pose's own box (``recrop``), and the
+    failed (``retry_crop_scales``, then ``retry_coarse_scales`` about the coarse
+    pass's box) and about each pose's own box (``recrop``), and the
     decoding's thresholds (``keypoints``), as in
     :class:`~satpose.model.config.KeypointHeadConfig`; ``spacecraft``: the object the
     model is for (PnP's body points, the pose boxes; Tango by default)."""
@@ -61,6 +62,7 @@ class PipelineSettings:
     pose_turns: int = 1
     retry_crop_scales: tuple[float, ...] = ()
     recrop: bool = False
+    retry_coarse_scales: tuple[float, ...] = ()
     keypoints: KeypointSettings = KeypointSettings()
     spacecraft: Spacecraft = field(default_factory=lambda: builtin("tango"))
 
@@ -98,6 +100,7 @@ class PipelineSettings:
             int(cfg.model.pose.keypoints.tta_turns),
             tuple(float(v) for v in cfg.model.pose.keypoints.retry_crop_scales),
             bool(cfg.model.pose.keypoints.recrop),
+            tuple(float(v) for v in cfg.model.pose.keypoints.retry_coarse_scales),
             KeypointSettings.from_config(cfg.model.pose.keypoints),
             spacecraft or builtin("tango"),
         )
@@ -119,6 +122,7 @@ class PipelineSettings:
             int(d["pose"].get("tta_turns", 1)),
             tuple(float(v) for v in d["pose"].get("retry_crop_scales", ())),
             bool(d["pose"].get("recrop", False)),
+            tuple(float(v) for v in d["pose"].get("retry_coarse_scales", ())),
             KeypointSettings.from_dict(d["pose"].get("decoding")),
             spacecraft or builtin("tango"),
         )
@@ -306,12 +310,14 @@ class Pipeline:
         t1 = time.perf_counter()
         cams = [camera_for(camera, im.shape[1], im.shape[0]) for im in imgs]
         decoded = self._pose(fimgs, boxes, cams, s.crop_scale)
-        for scale in s.retry_crop_scales:
+        retries = [(boxes, c) for c in s.retry_crop_scales]
+        retries += [(det.coarse, c) for c in s.retry_coarse_scales]
+        for where, scale in retries:
             again = np.flatnonzero(~_pnp_found(decoded))
             if not len(again):
                 break
             sub_imgs, sub_cams = [fimgs[i] for i in again], [cams[i] for i in again]
-            new = self._pose(sub_imgs, boxes[again], sub_cams, scale)
+            new = self._pose(sub_imgs, where[again], sub_cams, scale)
             decoded = _take_rows(decoded, new, again, _pnp_found(new))
         if s.recrop and "reproj_px" in decoded:
             decoded = self._recrop(fimgs, decoded, cams)

@@ -19,7 +19,10 @@ class KeypointHeadConfig(BaseModel):
     also runs each crop turned by half- or quarter-turns and averages the heatmaps
     turned back (:mod:`satpose.inference.tta`; 4 needs a square crop). An image on
     which PnP finds no pose is cropped again at each of ``retry_crop_scales`` (times
-    the box, as ``data.crop_scale``) in turn, and the first PnP pose is kept. With
+    the box, as ``data.crop_scale``) in turn, and the first PnP pose is kept; where
+    there is still none, at each of ``retry_coarse_scales`` about the detector's coarse
+    (pass-0) box, which on a new look often holds the thin parts that the refinement
+    pass cut off (docs/model.md). With
     ``recrop`` every image is then cropped again about the box of its pose (the
     keypoints projected under it), and the second pass's PnP pose replaces the first
     where its reprojection error is lower (or the first pass found none).
@@ -44,6 +47,7 @@ class KeypointHeadConfig(BaseModel):
     sigma: float = Field(4.0, gt=0.0)
     tta_turns: Literal[1, 2, 4] = 1
     retry_crop_scales: tuple[float, ...] = ()
+    retry_coarse_scales: tuple[float, ...] = ()
     recrop: bool = False
     min_confidence: float = Field(0.1, ge=0.0, le=1.0)
     ransac_crop_px: float = Field(4.0, gt=0.0)
@@ -55,8 +59,9 @@ class KeypointHeadConfig(BaseModel):
     def _check(self) -> KeypointHeadConfig:
         if not self.levels or list(self.levels) != sorted(set(self.levels)):
             raise ValueError("keypoint head levels must be increasing, e.g. [1, 2, 3, 4]")
-        if any(not 0.5 <= s <= 4.0 for s in self.retry_crop_scales):
-            raise ValueError("retry_crop_scales must lie in [0.5, 4] (times the box)")
+        for key in ("retry_crop_scales", "retry_coarse_scales"):
+            if any(not 0.5 <= s <= 4.0 for s in getattr(self, key)):
+                raise ValueError(f"{key} must lie in [0.5, 4] (times the box)")
         return self
 
 

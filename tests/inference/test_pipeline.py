@@ -13,7 +13,7 @@ import pytest
 from satpose.errors import SatposeError
 from satpose.geometry import Camera, pose_box
 from satpose.inference.decode import decode_transformer
-from satpose.inference.pipeline import Backend, Pipeline, PipelineSettings
+from satpose.inference.pipeline import Backend, Pipeline, PipelineSettings, snapped
 from satpose.tango import KEYPOINTS
 
 CAM = Camera.speed().scaled(960, 600)
@@ -70,6 +70,7 @@ def test_settings_from_config_and_export_agree(tiny_config):
             "model.detector.tta_flips": True,
             "model.pose.keypoints.tta_turns": 2,
             "model.pose.keypoints.retry_crop_scales": [1.1, 1.5],
+            "model.pose.keypoints.retry_coarse_scales": [1.25],
             "model.pose.keypoints.recrop": True,
             "data.crop_scale": 1.3,
         }
@@ -80,19 +81,20 @@ def test_settings_from_config_and_export_agree(tiny_config):
             "input_size": [48, 80], "refine_passes": 1, "refine_scale": 2.0, "tta_flips": True
         },
         "pose": {
-            "input_size": [48, 48], "tta_turns": 2, "retry_crop_scales": [1.1, 1.5], "recrop": True
+            "input_size": [48, 48], "tta_turns": 2, "retry_crop_scales": [1.1, 1.5], "recrop": True,
+            "retry_coarse_scales": [1.25],
         },
         "crop_scale": 1.3,
     }  # fmt: skip
     assert PipelineSettings.from_export(export) == s
     assert s.detector_flips and s.pose_turns == 2 and s.retry_crop_scales == (1.1, 1.5)
-    assert s.recrop
+    assert s.recrop and s.retry_coarse_scales == (1.25,)
     assert s.det_wh == (80, 48) and s.crop_wh == (48, 48)
     # exports that predate refinement: no passes
     old = {**export, "detector": {"input_size": [48, 80]}, "pose": {"input_size": [48, 48]}}
     s_old = PipelineSettings.from_export(old)
     assert s_old.refine_passes == 0 and not s_old.detector_flips and s_old.pose_turns == 1
-    assert s_old.retry_crop_scales == () and not s_old.recrop
+    assert s_old.retry_crop_scales == () == s_old.retry_coarse_scales and not s_old.recrop
 
 
 def test_stages_see_the_inputs_they_should():
@@ -219,6 +221,42 @@ def test_images_without_a_pnp_pose_are_cropped_again():
     assert np.isnan(got["poses"]["keypoints"][1][2]).all()
 
 
+def test_images_still_without_a_pose_are_cropped_about_the_coarse_box():
+    """``retry_coarse_scales``: after the retries about the refined box, the images
+    still without a PnP pose are cropped about the detector's coarse (pass-0) box
+    (a stand-in decoder that "finds" a pose only in a crop centred on image 1's coarse
+    box; crops are told apart by their centres)."""
+    imgs = scene(3)
+    first = Pipeline(Backend(centroid_detector, moment_pose), SETTINGS).infer(imgs, CAM)
+    centre = lambda b: (b[..., :2] + b[..., 2:]) / 2  # noqa: E731
+    candidates = np.r_[centre(snapped(first["box"])), centre(snapped(first["box_coarse"]))]
+    assert np.abs(candidates[:3] - candidates[3:]).max() > 2.0  # the two boxes differ
+    calls = []
+
+    def decode(outputs, crops, cameras):
+        c = np.array([[cr.x0 + cr.width / 2, cr.y0 + cr.height / 2] for cr in crops])
+        ids = np.linalg.norm(c[:, None] - candidates[None], axis=-1).argmin(1)
+        calls.append(ids.tolist())
+        ok = ids == 4  # image 1's coarse box
+        q = np.tile([1.0, 0.0, 0.0, 0.0], (len(c), 1))
+        r = np.c_[[cr.width for cr in crops], ids, np.ones(len(c))]
+        return {
+            "q": q, "r": r, "method": np.where(ok, "fused", "transformer").astype(object),
+            "pnp_ok": ok, "reproj_px": np.where(ok, 1.0, np.nan),
+            "poses": {"fused": (q, r), "keypoints": (q, np.where(ok[:, None], r, np.nan))},
+        }  # fmt: skip
+
+    settings = replace(SETTINGS, retry_crop_scales=(1.5,), retry_coarse_scales=(1.25, 2.0))
+    got = Pipeline(Backend(centroid_detector, moment_pose), settings, decode=decode).infer(
+        imgs, CAM
+    )
+    # refined boxes, the refined retry, the coarse boxes; then only 0 and 2 at 2.0
+    assert calls == [[0, 1, 2], [0, 1, 2], [3, 4, 5], [3, 5]]
+    assert list(got["method"]) == ["transformer", "fused", "transformer"]
+    assert got["r"][1, 1] == 4 and got["pnp_ok"].tolist() == [False, True, False]
+    np.testing.assert_array_equal(got["box"], first["box"])  # the reported box is unchanged
+
+
 def test_recrop_about_the_pose_box_keeps_the_lower_reprojection_error():
     """``recrop``: every image is cropped again about the box of its reported pose's
     projected keypoints; the second PnP pose is kept where its reprojection error is
@@ -273,3 +311,14 @@ def test_windows_are_placed_from_snapped_boxes():
     a, b = refine_window(box, (256, 160), 1.4), refine_window(box + 1e-4, (256, 160), 1.4)
     assert a.as_array().tolist() == b.as_array().tolist()
     assert np.isnan(snapped(np.array([np.nan, 1.0, 2.0, 3.0]))[0])
+
+
+@pytest.mark.parametrize("key", ["retry_crop_scales", "retry_coarse_scales"])
+def test_retry_scales_out_of_range_name_their_key(key):
+    from pydantic import ValidationError
+
+    from satpose.model.config import KeypointHeadConfig
+
+    assert getattr(KeypointHeadConfig(**{key: [0.5, 4.0]}), key) == (0.5, 4.0)
+    with pytest.raises(ValidationError, match=key):
+        KeypointHeadConfig(**{key: [1.1, 5.0]})
