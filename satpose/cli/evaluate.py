@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from satpose.cli.options import BatchSize, Device, Strict, Tta
+from satpose.cli.options import BatchSize, Device, Progress, Strict, Tta
 
 
 def command(
@@ -59,6 +59,7 @@ def command(
     batch_size: BatchSize = 16,
     strict: Strict = False,
     tta: Tta = None,
+    progress: Progress = True,
 ) -> None:
     """Run detector + crop + pose on a split of DATA, print Table II with the SPEED 2019
     and SPEED+ scores (and IoU and errors by background and by object size), and
@@ -81,6 +82,7 @@ def command(
     res = evaluate_run(
         run, data, split=split, domain=domain, hist_match=hist_match, out=out, device=device,
         batch_size=batch_size, strict=strict, tta=tta, overwrite=overwrite, first=first,
+        progress=progress,
     )  # fmt: skip
     _print_result(res)
     if res.failed:

@@ -8,6 +8,7 @@ import typer
 
 Device = Annotated[str, typer.Option(help="cpu or cuda.")]
 BatchSize = Annotated[int, typer.Option(min=1, help="Images per batch.")]
+Progress = Annotated[bool, typer.Option("--progress/--no-progress", help="Show a progress bar.")]
 
 #: ``--strict``: the first unusable image ends the command (each says so in its help).
 Strict = Annotated[bool, typer.Option("--strict", help="Stop at the first unusable image.")]

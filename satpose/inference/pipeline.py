@@ -261,6 +261,7 @@ def _empty() -> dict[str, np.ndarray]:
         "box_pose": z((0, 4)),
         "confidence": z(0),
         "flagged": z(0, bool),
+        "retry": z(0, int),
     }
 
 
@@ -293,7 +294,10 @@ class Pipeline:
         a flagged image are not to be trusted), ``det_ms`` / ``pose_ms`` (each
         stage's wall time with its pre/post-processing, divided by N) and what the
         decoder adds (:func:`~satpose.inference.decode.decode_outputs`: ``method``,
-        ``poses`` per method, keypoints, ...)."""
+        ``poses`` per method, keypoints, ...); ``retry (N,)``: which crop gave the
+        reported pose (0 the first, ``k`` the k-th of the retries, one more than
+        their count the crop about the pose's own box where only it found a PnP
+        pose)."""
         n = len(images)
         if n == 0:
             return _empty()
@@ -309,18 +313,19 @@ class Pipeline:
         boxes = det.box
         t1 = time.perf_counter()
         cams = [camera_for(camera, im.shape[1], im.shape[0]) for im in imgs]
-        decoded = self._pose(fimgs, boxes, cams, s.crop_scale)
+        decoded = self._pose(fimgs, boxes, cams, s.crop_scale) | {"retry": np.zeros(n, int)}
         retries = [(boxes, c) for c in s.retry_crop_scales]
         retries += [(det.coarse, c) for c in s.retry_coarse_scales]
-        for where, scale in retries:
+        for k, (where, scale) in enumerate(retries, 1):
             again = np.flatnonzero(~_pnp_found(decoded))
             if not len(again):
                 break
             sub_imgs, sub_cams = [fimgs[i] for i in again], [cams[i] for i in again]
             new = self._pose(sub_imgs, where[again], sub_cams, scale)
+            new["retry"] = np.full(len(again), k)
             decoded = _take_rows(decoded, new, again, _pnp_found(new))
         if s.recrop and "reproj_px" in decoded:
-            decoded = self._recrop(fimgs, decoded, cams)
+            decoded = self._recrop(fimgs, decoded, cams, len(retries) + 1)
         t2 = time.perf_counter()
         out = {
             **decoded,
@@ -361,10 +366,11 @@ class Pipeline:
         )
         return decode(outputs, crops, cams)
 
-    def _recrop(self, fimgs, decoded: dict, cams) -> dict:
+    def _recrop(self, fimgs, decoded: dict, cams, retry: int) -> dict:
         """A second pose pass on crops about the box of each image's reported pose (the
         keypoints projected under it); its PnP pose replaces the first where its
-        reprojection error is lower, or where the first is not a PnP pose."""
+        reprojection error is lower (keeping the first's ``retry``), or where the first
+        is not a PnP pose (``retry`` set to ``retry``)."""
         boxes = _pose_boxes(decoded["q"], decoded["r"], cams, self.settings.spacecraft.keypoints)
         rows = np.flatnonzero(_usable(boxes, np.zeros((len(boxes), 4)))[1])  # finite, not empty
         if not len(rows):
@@ -372,6 +378,7 @@ class Pipeline:
         sub_imgs, sub_cams = [fimgs[i] for i in rows], [cams[i] for i in rows]
         new = self._pose(sub_imgs, boxes[rows], sub_cams, self.settings.crop_scale)
         found, before = _pnp_found(new), _pnp_found(decoded)[rows]
+        new["retry"] = np.where(before, decoded["retry"][rows], retry)
         rp_new, rp_old = np.asarray(new["reproj_px"]), np.asarray(decoded["reproj_px"])[rows]
         return _take_rows(decoded, new, rows, found & (~before | (rp_new < rp_old)))
 

@@ -110,8 +110,9 @@ def test_evaluate_cli_and_errors(trained, tmp_path, capsys):
     assert metrics["hist_match"] is True and metrics["split"] == "synthetic/validation"
     assert "first" not in metrics
     args = ["evaluate", str(run), str(data), "--first", "1", "--out", str(tmp_path / "e1")]
-    app(args, standalone_mode=False)
+    app([*args, "--no-progress"], standalone_mode=False)
     assert json.loads((tmp_path / "e1" / "metrics.json").read_text())["n"] == 1
+    assert "evaluate" not in capsys.readouterr().err  # no progress bar
     with pytest.raises(SatposeError, match="no poses"):
         evaluate_run(run, data, domain="lightbox", progress=False)  # unlabelled test split
     with pytest.raises(SatposeError, match="not found"):

@@ -214,6 +214,7 @@ def test_images_without_a_pnp_pose_are_cropped_again():
     assert calls == [[0, 1, 2], [1, 2], [1, 2]]  # 1 found at 2.0; 2 tried at both
     assert list(got["method"]) == ["fused", "fused", "transformer"]
     assert got["pnp_ok"].tolist() == [True, True, False]
+    assert got["retry"].tolist() == [0, 2, 0] and base["retry"].tolist() == [0, 0, 0]
     assert got["reproj_px"][1] == 1.0 and np.isnan(got["reproj_px"][2])
     np.testing.assert_allclose(got["r"][1], [width[1] * 2.0 / 1.25, 1, 1])
     np.testing.assert_allclose(got["poses"]["keypoints"][1][1], got["r"][1])
@@ -254,6 +255,7 @@ def test_images_still_without_a_pose_are_cropped_about_the_coarse_box():
     assert calls == [[0, 1, 2], [0, 1, 2], [3, 4, 5], [3, 5]]
     assert list(got["method"]) == ["transformer", "fused", "transformer"]
     assert got["r"][1, 1] == 4 and got["pnp_ok"].tolist() == [False, True, False]
+    assert got["retry"].tolist() == [0, 2, 0]  # the second retry: the coarse box at 1.25
     np.testing.assert_array_equal(got["box"], first["box"])  # the reported box is unchanged
 
 
@@ -294,6 +296,7 @@ def test_recrop_about_the_pose_box_keeps_the_lower_reprojection_error():
     np.testing.assert_array_equal(got["reproj_px"], [2.0, 1.0, 4.0])
     np.testing.assert_allclose(got["r"][:, 2], [11.0, 10.0, 11.0])
     assert list(got["method"]) == ["fused"] * 3
+    assert got["retry"].tolist() == [0, 0, 1]  # image 2's pose only from the recrop
     for i in range(3):
         np.testing.assert_allclose(
             got["box_pose"][i], pose_box(KEYPOINTS, got["q"][i], got["r"][i], CAM)
