@@ -11,14 +11,18 @@ the keypoints-only PnP pose lies from it, how much of the detector's box the pos
 box misses, the box's size, the share of keypoints that are confident inliers of the
 reported pose, and how far apart the test-time turns of the crop put the keypoints
 (mean, and the share of keypoints they disagree on by more than :data:`SPREAD_HIGH`
-of the crop). A wrong pose shows in them: a fallback, keypoints that are unsure or do not fit, a
-transformer that disagrees with PnP, a pose that does not fill the box. :func:`fit`
+of the crop), and whether the second pass about the pose's own box (``recrop``) put
+its PnP pose more than :data:`TARGET_DEG` from the first pass's (or either found
+none). A wrong pose shows in them: a fallback, keypoints that are unsure or do not
+fit, a transformer that disagrees with PnP, a pose that does not fill the box, two
+passes that do not agree (right poses come back within about a degree). :func:`fit`
 fits the logistic model (SciPy's L-BFGS on the penalised log-loss: a few dozen
 numbers, no library's model needed) and picks the threshold that flags as many wrong
 poses as it can while flagging at most ``max_false`` of the right ones on
 the calibration images. :class:`Calibration` is saved as ``calibration.json`` beside
 a model's weights; the pipeline then reports ``p_wrong`` and flags
-``p_wrong >= threshold`` (besides the detector's own flags).
+``p_wrong >= threshold`` or the detector gave no box (its confidence is evidence here,
+so its own threshold flags only without a calibration).
 """
 
 from __future__ import annotations
@@ -49,6 +53,7 @@ FEATURES = (
     "inlier_share",
     "kp_spread",
     "kp_spread_high",
+    "recrop_apart",
 )
 #: A keypoint the test-time turns disagree on: peaks this share of the crop apart.
 SPREAD_HIGH = 0.05
@@ -185,6 +190,8 @@ def features(result: Mapping, cameras=None, spacecraft=None) -> np.ndarray:
     if "keypoint_spread" in result:  # with test-time turns
         spread = np.asarray(result["keypoint_spread"], dtype=np.float64)
         out[:, 13], out[:, 14] = spread.mean(1), (spread > SPREAD_HIGH).mean(1)
+    if "recrop_deg" in result:  # with the second pass about the pose's own box
+        out[:, 15] = np.asarray(result["recrop_deg"], dtype=np.float64) > TARGET_DEG
     return np.nan_to_num(out, nan=0.0, posinf=1e3)
 
 

@@ -176,14 +176,15 @@ class Detections:
     """The detector's answer for N images: ``box`` (after the refinement passes) and
     ``coarse`` (pass 0 alone), ``(N, 4)`` full-image pixels; ``confidence (N,)``, the
     least over the passes (NaN from a detector that gives none); ``flagged (N,)``:
-    confidence below the threshold, or an output that is no box (not finite, or
-    empty), which is then replaced by the whole image so that the rest of the
-    pipeline still runs."""
+    confidence below the threshold, or an output that is no box (``no_box (N,)``: not
+    finite, or empty), which is then replaced by the whole image so that the rest of
+    the pipeline still runs."""
 
     box: np.ndarray
     coarse: np.ndarray
     confidence: np.ndarray
     flagged: np.ndarray
+    no_box: np.ndarray
 
 
 def _run_detector(
@@ -237,7 +238,7 @@ def detect(
         boxes, ok_pass = _usable(np.clip(full, -0.5, size - 0.5), size)
         ok &= ok_pass
     flagged = ~ok | (conf < settings.min_confidence)
-    return Detections(boxes, coarse, conf, flagged)
+    return Detections(boxes, coarse, conf, flagged, ~ok)
 
 
 def detect_boxes(
@@ -338,12 +339,15 @@ class Pipeline:
             "det_ms": np.full(n, 1e3 * (t1 - t0) / n),
             "pose_ms": np.full(n, 1e3 * (t2 - t1) / n),
         }
-        return self._calibrated(out, cams)
+        return self._calibrated(out, cams, det.no_box)
 
-    def _calibrated(self, out: dict, cams=None) -> dict:
+    def _calibrated(self, out: dict, cams, no_box: np.ndarray) -> dict:
         """With a calibration: ``p_wrong`` (the probability that the pose is more than
         the calibration's angle off), ``confidence`` = 1 - ``p_wrong``, and ``flagged``
-        also where ``p_wrong`` reaches the calibration's threshold."""
+        where ``p_wrong`` reaches the calibration's threshold or the detector gave no
+        box. The detector's confidence is one of the calibration's kinds of evidence, so
+        its own threshold no longer flags: on top of the calibrated threshold it flagged
+        right poses beyond the calibration's budget (docs/model.md)."""
         cal = self.calibration
         if cal is None:
             return out
@@ -351,7 +355,7 @@ class Pipeline:
 
         spacecraft = getattr(self.settings, "spacecraft", None)  # None: Tango
         p = cal.p_wrong(features(out, cams, spacecraft))
-        flagged = out["flagged"] | (p >= cal.threshold)
+        flagged = np.asarray(no_box, dtype=bool) | (p >= cal.threshold)
         return out | {"p_wrong": p, "confidence": 1.0 - p, "flagged": flagged}
 
     def _pose(self, fimgs, boxes: np.ndarray, cams, scale: float) -> dict:
@@ -370,17 +374,26 @@ class Pipeline:
         """A second pose pass on crops about the box of each image's reported pose (the
         keypoints projected under it); its PnP pose replaces the first where its
         reprojection error is lower (keeping the first's ``retry``), or where the first
-        is not a PnP pose (``retry`` set to ``retry``)."""
+        is not a PnP pose (``retry`` set to ``retry``). ``recrop_deg``: the angle between
+        the two passes' PnP poses (180 where either has none)."""
+        from satpose.metrics import rotation_error_deg
+
         boxes = _pose_boxes(decoded["q"], decoded["r"], cams, self.settings.spacecraft.keypoints)
         rows = np.flatnonzero(_usable(boxes, np.zeros((len(boxes), 4)))[1])  # finite, not empty
+        apart = np.full(len(boxes), 180.0)
         if not len(rows):
-            return decoded
+            return decoded | {"recrop_deg": apart}
         sub_imgs, sub_cams = [fimgs[i] for i in rows], [cams[i] for i in rows]
         new = self._pose(sub_imgs, boxes[rows], sub_cams, self.settings.crop_scale)
         found, before = _pnp_found(new), _pnp_found(decoded)[rows]
         new["retry"] = np.where(before, decoded["retry"][rows], retry)
+        both = found & before
+        if both.any():
+            q_old, q_new = np.asarray(decoded["q"])[rows[both]], np.asarray(new["q"])[both]
+            apart[rows[both]] = np.asarray(rotation_error_deg(q_old, q_new)).reshape(-1)
         rp_new, rp_old = np.asarray(new["reproj_px"]), np.asarray(decoded["reproj_px"])[rows]
-        return _take_rows(decoded, new, rows, found & (~before | (rp_new < rp_old)))
+        out = _take_rows(decoded, new, rows, found & (~before | (rp_new < rp_old)))
+        return out | {"recrop_deg": apart}
 
 
 def _pose_boxes(

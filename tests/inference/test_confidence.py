@@ -204,19 +204,24 @@ def test_the_pipeline_applies_a_calibration_to_confidence_and_flags():
     from satpose.inference.pipeline import Pipeline
 
     out = {
-        "q": np.array([[1.0, 0, 0, 0]] * 3),
-        "r": np.array([[0, 0, 10.0]] * 3),
-        "method": np.array(["fused", "transformer", "fused"], dtype=object),
-        "confidence": np.array([0.9, 0.9, 0.01]),
-        "flagged": np.array([False, False, True]),  # the detector's own flag stays
+        "q": np.array([[1.0, 0, 0, 0]] * 4),
+        "r": np.array([[0, 0, 10.0]] * 4),
+        "method": np.array(["fused", "transformer", "fused", "fused"], dtype=object),
+        "confidence": np.array([0.9, 0.9, 0.01, 0.01]),
+        # the detector's own flags: a low confidence (image 2) and no box (image 3)
+        "flagged": np.array([False, False, True, True]),
     }
-    plain = Pipeline(backend=None, settings=None)._calibrated(dict(out))
-    assert "p_wrong" not in plain and (plain["confidence"] == out["confidence"]).all()
-    res = Pipeline(backend=None, settings=None, calibration=_calibration())._calibrated(dict(out))
-    p = 1 / (1 + np.exp(-np.array([-2.0, 2.0, -2.0])))
+    no_box = np.array([False, False, False, True])
+    plain = Pipeline(backend=None, settings=None)._calibrated(dict(out), None, no_box)
+    assert "p_wrong" not in plain and (plain["flagged"] == out["flagged"]).all()
+    cal = Pipeline(backend=None, settings=None, calibration=_calibration())
+    res = cal._calibrated(dict(out), None, no_box)
+    p = 1 / (1 + np.exp(-np.array([-2.0, 2.0, -2.0, -2.0])))
     np.testing.assert_allclose(res["p_wrong"], p)
     np.testing.assert_allclose(res["confidence"], 1 - p)
-    assert res["flagged"].tolist() == [False, True, True]
+    # calibrated: the fallback and the image without a box; the detector's low
+    # confidence is evidence inside p_wrong, no flag of its own
+    assert res["flagged"].tolist() == [False, True, False, True]
 
 
 def test_calibrate_fits_on_labelled_images_and_writes_the_file(
@@ -297,4 +302,13 @@ def test_spread_of_the_test_time_turns_by_hand():
     np.testing.assert_allclose(x[:, cf.FEATURES.index("kp_spread")], [0.045, 0.0])
     np.testing.assert_allclose(x[:, cf.FEATURES.index("kp_spread_high")], [0.5, 0.0])
     without = {k: v for k, v in res.items() if k != "keypoint_spread"}
-    assert (cf.features(without)[:, -2:] == 0).all()
+    spread = [cf.FEATURES.index("kp_spread"), cf.FEATURES.index("kp_spread_high")]
+    assert (cf.features(without)[:, spread] == 0).all()
+
+
+def test_recrop_apart_is_the_two_passes_disagreeing_beyond_the_target_angle():
+    res = {"q": np.array([[1.0, 0, 0, 0]] * 3), "r": np.array([[0, 0, 10.0]] * 3)}
+    col = cf.FEATURES.index("recrop_apart")
+    assert (cf.features(res)[:, col] == 0).all()  # no second pass: no such evidence
+    x = cf.features(res | {"recrop_deg": np.array([9.99, 10.01, 180.0])})
+    np.testing.assert_array_equal(x[:, col], [0.0, 1.0, 1.0])

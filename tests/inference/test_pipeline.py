@@ -297,6 +297,8 @@ def test_recrop_about_the_pose_box_keeps_the_lower_reprojection_error():
     np.testing.assert_allclose(got["r"][:, 2], [11.0, 10.0, 11.0])
     assert list(got["method"]) == ["fused"] * 3
     assert got["retry"].tolist() == [0, 0, 1]  # image 2's pose only from the recrop
+    # the two passes' PnP poses agree (the same q); image 2 had no first PnP pose
+    np.testing.assert_allclose(got["recrop_deg"], [0.0, 0.0, 180.0], atol=1e-6)
     for i in range(3):
         np.testing.assert_allclose(
             got["box_pose"][i], pose_box(KEYPOINTS, got["q"][i], got["r"][i], CAM)

@@ -28,9 +28,9 @@ KEYPOINTS_3 = [  # the first three keypoints of each image (px)
     [[246.991587, 238.183369], [228.860536, 96.645478], [227.031021, 96.486172]],
     [[317.606161, 57.575522], [295.099764, 153.597928], [314.217886, 88.255911]],
 ]
-# 1 - p_wrong of the calibration shipped with it (15 kinds of evidence): all three are
+# 1 - p_wrong of the calibration shipped with it (16 kinds of evidence): all three are
 # flagged, the two fallbacks and the one PnP pose (these tiny renders are far off)
-CONFIDENCE = [0.007144357, 0.003136687, 0.227883038]
+CONFIDENCE = [0.007563253, 0.002834853, 0.361069075]
 
 
 def test_tango_quick_predicts_as_before(tmp_path) -> None:
