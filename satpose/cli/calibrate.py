@@ -54,5 +54,10 @@ def command(
         f"{res.path}: {cal.n} images, {cal.n_wrong} over {cal.target_deg:g} deg; flagged "
         f"{cal.tpr:.1%} of those and {cal.fpr:.1%} of the others (threshold {cal.threshold:.4f})"
     )
+    if cal.cv_tpr is not None:
+        typer.echo(
+            f"on images it was not fitted on (5-fold cross-validation): {cal.cv_tpr:.1%} and "
+            f"{cal.cv_fpr:.1%}, what to expect on new images of these kinds"
+        )
     if res.figure is not None:
         typer.echo(f"calibration curve: {res.figure}")

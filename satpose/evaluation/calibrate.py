@@ -78,7 +78,9 @@ def calibrate(
     into ``out``: by default the run or export folder itself; for a shipped model
     ``NAME-calibration/`` in the working folder (copy it into the model's folder to
     ship it)."""
-    from satpose.inference.confidence import fit, reliability
+    from dataclasses import replace
+
+    from satpose.inference.confidence import cross_validated, fit, reliability
     from satpose.inference.load import load_pipeline
 
     if not 0.0 <= max_false < 1.0:
@@ -91,6 +93,11 @@ def calibrate(
         cal = fit(x, e_rot, max_false=max_false)
     except ValueError as e:
         raise SatposeError(f"{', '.join(map(str, data))}: {e}") from None
+    try:  # too few wrong or right poses to leave a part out: no out-of-sample figures
+        cv_tpr, cv_fpr = cross_validated(x, e_rot, max_false=max_false)
+        cal = replace(cal, cv_tpr=cv_tpr, cv_fpr=cv_fpr)
+    except ValueError:
+        pass
     Path(out).mkdir(parents=True, exist_ok=True)
     path = cal.save(Path(out))
     curve = reliability(cal.p_wrong(x), e_rot > cal.target_deg)

@@ -199,7 +199,8 @@ def features(result: Mapping, cameras=None, spacecraft=None) -> np.ndarray:
 class Calibration:
     """The fitted model: standardisation, weights, bias and the flag threshold, and
     what they measured on the calibration images (``tpr``: wrong poses flagged,
-    ``fpr``: right ones flagged)."""
+    ``fpr``: right ones flagged; ``cv_tpr``, ``cv_fpr``: the same out of sample, by
+    :func:`cross_validated`, where the calibration was cross-validated)."""
 
     mean: tuple[float, ...]
     std: tuple[float, ...]
@@ -212,6 +213,8 @@ class Calibration:
     n_wrong: int
     target_deg: float = TARGET_DEG
     features: tuple[str, ...] = FEATURES
+    cv_tpr: float | None = None
+    cv_fpr: float | None = None
 
     def p_wrong(self, x: np.ndarray) -> np.ndarray:
         """The probability that each pose is more than ``target_deg`` off, from the
@@ -299,6 +302,30 @@ def fit(
     )
 
 
+def cross_validated(
+    x: np.ndarray,
+    e_rot_deg: np.ndarray,
+    *,
+    max_false: float = 0.05,
+    l2: float = 1e-3,
+    folds: int = 5,
+    seed: int = 0,
+) -> tuple[float, float]:
+    """What :func:`fit`'s flag catches on images it was not fitted on: the images cut
+    into ``folds`` random parts (``seed``), each part flagged by the calibration fitted
+    on the others, pooled: ``(share of the wrong poses flagged, share of the right ones
+    flagged)``. The shares :func:`fit` reports are of its own images, and optimistic."""
+    x = np.asarray(x, dtype=np.float64)
+    wrong = np.asarray(e_rot_deg, dtype=np.float64) > TARGET_DEG
+    part = np.random.default_rng(seed).permutation(len(x)) % folds
+    flagged = np.zeros(len(x), dtype=bool)
+    for k in range(folds):
+        rest = part != k
+        cal = fit(x[rest], np.asarray(e_rot_deg)[rest], max_false=max_false, l2=l2)
+        flagged[~rest] = cal.flags(x[~rest])
+    return float(flagged[wrong].mean()), float(flagged[~wrong].mean())
+
+
 def reliability(p: np.ndarray, wrong: np.ndarray, bins: int = 10) -> dict[str, list]:
     """The calibration curve: per bin of predicted probability, its mean prediction,
     the share of wrong poses in it, and its count (empty bins left out)."""
@@ -315,4 +342,13 @@ def reliability(p: np.ndarray, wrong: np.ndarray, bins: int = 10) -> dict[str, l
     return out
 
 
-__all__ = ["FEATURES", "FILE", "TARGET_DEG", "Calibration", "features", "fit", "reliability"]
+__all__ = [
+    "FEATURES",
+    "FILE",
+    "TARGET_DEG",
+    "Calibration",
+    "cross_validated",
+    "features",
+    "fit",
+    "reliability",
+]

@@ -4,6 +4,7 @@ calibration file and the calibration curve."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -167,6 +168,27 @@ def test_the_threshold_never_flags_more_right_poses_than_allowed(seed, max_false
     assert cal.fpr == pytest.approx(cal.flags(x)[right].mean())
 
 
+def test_cross_validated_flags_are_out_of_sample():
+    """Evidence that tells the wrong poses apart: caught out of sample as well; pure
+    noise: the fit's own images flatter it, its left-out parts do not; the parts are
+    drawn from the seed."""
+    rng = np.random.default_rng(3)
+    n = 400
+    wrong = rng.random(n) < 0.3
+    e_rot = np.where(wrong, 60.0, 1.0)
+    x = rng.normal(size=(n, len(cf.FEATURES)))
+    x[:, 5] = np.where(wrong, 50.0, 1.0) + rng.normal(size=n)
+    tpr, fpr = cf.cross_validated(x, e_rot)
+    assert tpr == 1.0 and fpr <= 0.1
+    noise = rng.normal(size=(n, len(cf.FEATURES)))
+    inside = cf.fit(noise, e_rot)
+    out = cf.cross_validated(noise, e_rot)
+    assert out[0] < inside.tpr
+    assert cf.cross_validated(noise, e_rot, seed=1) != out == cf.cross_validated(noise, e_rot)
+    with pytest.raises(ValueError, match="both right and wrong"):
+        cf.cross_validated(x[:20], np.where(np.arange(20) == 0, 60.0, 1.0), folds=2)
+
+
 def test_calibration_file_round_trips_and_refuses_other_evidence(tmp_path):
     from satpose.errors import SatposeError
 
@@ -175,7 +197,10 @@ def test_calibration_file_round_trips_and_refuses_other_evidence(tmp_path):
     cal = cf.fit(x, np.where(x[:, 0] > 0.5, 30.0, 1.0))
     cal.save(tmp_path)
     again = cf.Calibration.load(tmp_path)
-    assert again == cal
+    assert again == cal and again.cv_tpr is None
+    replace(cal, cv_tpr=0.8, cv_fpr=0.06).save(tmp_path)
+    assert cf.Calibration.load(tmp_path) == replace(cal, cv_tpr=0.8, cv_fpr=0.06)
+    cal.save(tmp_path)
     np.testing.assert_array_equal(again.p_wrong(x), cal.p_wrong(x))
     assert cf.Calibration.load(tmp_path / "nothing") is None
     text = (tmp_path / cf.FILE).read_text().replace('"fallback"', '"other"')
@@ -258,6 +283,8 @@ def test_calibrate_fits_on_labelled_images_and_writes_the_file(
     assert res.path == tmp_path / cf.FILE and res.path.is_file()
     assert res.calibration.n == len(labels) and res.calibration.n_wrong == (len(labels) + 2) // 3
     assert res.calibration.tpr == 1.0 and res.calibration.fpr == 0.0
+    # out of sample too where every part can be left out (the evidence separates them)
+    assert (res.calibration.cv_tpr, res.calibration.cv_fpr) in ((1.0, 0.0), (None, None))
     assert cf.Calibration.load(tmp_path) == res.calibration
     # a shipped model's folder is not written into: NAME-calibration/ in the working dir
     work = tmp_path / "work"
