@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from satpose.cli.options import BatchSize, Device, Strict, Tta
+from satpose.cli.options import BatchSize, Device, Progress, Strict, Tta
 
 
 def command(
@@ -35,6 +35,7 @@ def command(
     batch_size: BatchSize = 16,
     strict: Strict = False,
     tta: Tta = None,
+    progress: Progress = True,
 ) -> None:
     """Predict q (q_vbs2tango) and r (metres) for each image. OUT.csv has the Kelvins
     2019 layout (filename, q1..q4, r1..r3, no header); OUT.json adds boxes, timings
@@ -59,6 +60,7 @@ def command(
         batch_size=batch_size,
         strict=strict,
         tta=tta,
+        progress=progress,
     )
     for f in res.failed:
         typer.echo(f"failed: {f}", err=True)

@@ -61,7 +61,7 @@ def test_predict_writes_every_usable_image_and_lists_the_rest(tiny_run, tmp_path
         assert f"failed: {tmp_path / 'images' / name}: " in err
 
 
-def test_predict_all_good_exits_zero_and_strict_stops_at_the_first(tiny_run, tmp_path):
+def test_predict_all_good_exits_zero_and_strict_stops_at_the_first(tiny_run, tmp_path, capsys):
     from satpose.cli import app
 
     data, run = tiny_run
@@ -69,6 +69,9 @@ def test_predict_all_good_exits_zero_and_strict_stops_at_the_first(tiny_run, tmp
     args = ["predict", str(run), str(data / "lightbox" / "images"), "--out", str(out)]
     assert app(args, standalone_mode=False) in (0, None)
     assert json.loads((tmp_path / "all.json").read_text())["failed"] == []
+    assert "predict (" in capsys.readouterr().err  # the progress bar
+    assert app([*args, "--no-progress"], standalone_mode=False) in (0, None)
+    assert "predict (" not in capsys.readouterr().err
 
     _messy_folder(data, tmp_path / "images")
     strict = ["predict", str(run), str(tmp_path / "images"), "--out", str(tmp_path / "s")]
