@@ -315,14 +315,13 @@ def cross_validated(
     into ``folds`` random parts (``seed``), each part flagged by the calibration fitted
     on the others, pooled: ``(share of the wrong poses flagged, share of the right ones
     flagged)``. The shares :func:`fit` reports are of its own images, and optimistic."""
-    x = np.asarray(x, dtype=np.float64)
-    wrong = np.asarray(e_rot_deg, dtype=np.float64) > TARGET_DEG
+    x, e = np.asarray(x, dtype=np.float64), np.asarray(e_rot_deg, dtype=np.float64)
+    wrong = e > TARGET_DEG
     part = np.random.default_rng(seed).permutation(len(x)) % folds
     flagged = np.zeros(len(x), dtype=bool)
     for k in range(folds):
         rest = part != k
-        cal = fit(x[rest], np.asarray(e_rot_deg)[rest], max_false=max_false, l2=l2)
-        flagged[~rest] = cal.flags(x[~rest])
+        flagged[~rest] = fit(x[rest], e[rest], max_false=max_false, l2=l2).flags(x[~rest])
     return float(flagged[wrong].mean()), float(flagged[~wrong].mean())
 
 
