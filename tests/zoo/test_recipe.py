@@ -39,3 +39,38 @@ def test_a_stopped_recipe_skips_its_finished_stages(tmp_path):
     again = _dry_run(tmp_path)
     assert [c for c in first if "--out kp128" in c] and not [c for c in again if "--out kp128" in c]
     assert len(again) == len(first) - 1
+
+
+#: A satpose that only makes the folders its command would write.
+STUB = """cmd=$1; shift
+[ "$cmd" != render ] || mkdir -p "$1"
+while [ $# -gt 0 ]; do [ "$1" != --out ] || mkdir -p "$2"; shift; done
+"""
+
+
+def _fine_tune(tmp_path: Path) -> list[str]:
+    """scripts/fine_tune_spacecraft.sh run for real with a satpose that does nothing
+    but make its output folders: the commands it records in OUT/commands.txt."""
+    data = tmp_path / "data"
+    data.mkdir(exist_ok=True)
+    (tmp_path / "stub.sh").write_text(STUB)
+    env = {**os.environ, "SATPOSE": f"bash {tmp_path / 'stub.sh'}"}
+    subprocess.run(
+        ["bash", str(ROOT / "scripts" / "fine_tune_spacecraft.sh"), str(data), str(tmp_path / "w")],
+        env=env, capture_output=True, text=True, check=True, cwd=ROOT,
+    )  # fmt: skip
+    return (tmp_path / "w" / "commands.txt").read_text().splitlines()
+
+
+def test_a_stage_made_by_hand_is_recorded_as_it_was_made(tmp_path):
+    first = _fine_tune(tmp_path)
+    crops = tmp_path / "w" / "crops160"
+    # each finished stage keeps the command that made it
+    assert (crops / ".done").read_text().strip() == first[0]
+    assert "--cut-from" in first[0]
+    by_hand = "satpose render crops160 --crops 72000 --crop-size 160 --seed 2911"
+    (crops / ".done").write_text(by_hand + "\n")
+    again = _fine_tune(tmp_path)
+    assert again[0] == by_hand and again[1:] == first[1:]
+    (crops / ".done").write_text("")  # an empty .done: the recipe's own command
+    assert _fine_tune(tmp_path) == first
