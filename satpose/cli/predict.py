@@ -1,13 +1,22 @@
-"""``satpose predict``: poses and boxes of images, as a Kelvins 2019 CSV and a JSON."""
+"""``satpose predict``: poses and boxes of images, as a Kelvins 2019 (or, with
+``--domain``, 2021) CSV and a JSON."""
 
 from __future__ import annotations
 
+from enum import StrEnum
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
 from satpose.cli.options import BatchSize, Device, Progress, Strict, Tta
+
+
+class Domain(StrEnum):
+    """The SPEED+ test domains (satpose.data.submission.SPEEDPLUS_DOMAINS)."""
+
+    lightbox = "lightbox"
+    sunlamp = "sunlamp"
 
 
 def command(
@@ -31,6 +40,14 @@ def command(
         bool,
         typer.Option("--hist-match/--no-hist-match", help="Match histograms to the training set."),
     ] = False,
+    domain: Annotated[
+        Domain | None,
+        typer.Option(
+            help="SPEED+ test domain of the images: OUT.csv then has the Kelvins 2021 "
+            "layout (domain, filename, q1..q4, r1..r3); the lightbox and the sunlamp "
+            "files joined end to end (cat) are one submission."
+        ),
+    ] = None,
     device: Device = "cpu",
     batch_size: BatchSize = 16,
     strict: Strict = False,
@@ -38,8 +55,9 @@ def command(
     progress: Progress = True,
 ) -> None:
     """Predict q (q_vbs2tango) and r (metres) for each image. OUT.csv has the Kelvins
-    2019 layout (filename, q1..q4, r1..r3, no header); OUT.json adds boxes, timings
-    and the images that failed. The camera is scaled to each image's size.
+    2019 layout (filename, q1..q4, r1..r3, no header; with --domain the 2021 one);
+    OUT.json adds boxes, timings and the images that failed. The camera is scaled to
+    each image's size.
 
     An image that is missing, not an image, damaged, truncated or not of the camera's
     aspect ratio is listed on stderr and in OUT.json's `failed` list, and the others
@@ -61,6 +79,7 @@ def command(
         strict=strict,
         tta=tta,
         progress=progress,
+        domain=None if domain is None else str(domain),
     )
     for f in res.failed:
         typer.echo(f"failed: {f}", err=True)

@@ -246,10 +246,12 @@ def predict_files(
     progress: bool = True,
     strict: bool = False,
     tta: bool | None = None,
+    domain: str | None = None,
 ) -> PredictRun:
     """``satpose predict MODEL IMAGES... --out OUT`` for a shipped model, a run or an
     export folder (resolved once, :func:`~satpose.inference.load.load_pipeline`):
-    writes OUT.csv (Kelvins 2019 layout) and OUT.json (boxes, timings, failed images).
+    writes OUT.csv (Kelvins 2019 layout; with a SPEED+ ``domain``, ``lightbox`` or
+    ``sunlamp``, the 2021 layout) and OUT.json (boxes, timings, failed images).
 
     Unusable images are listed in ``failed`` and the rest predicted (``strict``: the
     first one is a SatposeError); when no image at all is usable, a SatposeError
@@ -274,7 +276,9 @@ def predict_files(
             f"none of the {len(paths)} images can be used:\n{describe_problems(failed)}"
         )
     spacecraft = getattr(pred.pipeline.settings, "spacecraft", None)
-    written = write_predictions(out, results, pred.camera, failed, spacecraft=spacecraft)
+    written = write_predictions(
+        out, results, pred.camera, failed, spacecraft=spacecraft, domain=domain
+    )
     return PredictRun(results, failed, written)
 
 
@@ -296,22 +300,27 @@ def write_predictions(
     failed: Sequence[Failure] = (),
     *,
     spacecraft: Spacecraft | None = None,
+    domain: str | None = None,
 ) -> list[Path]:
-    """``OUT.csv`` in the Kelvins 2019 layout (``filename, q1..q4, r1..r3``, no header)
+    """``OUT.csv`` in the Kelvins 2019 layout (``filename, q1..q4, r1..r3``, no header;
+    with a ``domain`` the SPEED+ 2021 layout, ``domain, filename, q1..q4, r1..r3``, so
+    that the two domains' files joined end to end are one submission)
     and ``OUT.json`` with the ``spacecraft`` the model is for (name, keypoint count,
     identity; left out when None), boxes, detector confidences and flags, the pose
     method (and with the keypoint head the keypoints, their confidences and the
     reprojection error), timings and the ``failed`` images (file name, path, reason).
     ``out`` may be given with or without a ``.csv`` / ``.json`` suffix. Both are written
     atomically."""
-    from satpose.data.submission import SubmissionRow, write_submission
+    from satpose.data.submission import SPEEDPLUS_DOMAINS, SubmissionRow, write_submission
     from satpose.fileio import atomic_write_text
 
     out = Path(out)
     base = out.with_suffix("") if out.suffix.lower() in (".csv", ".json") else out
     csv_path, json_path = base.with_name(base.name + ".csv"), base.with_name(base.name + ".json")
-    rows = [SubmissionRow(p.filename, p.q, p.r) for p in predictions]
-    write_submission(csv_path, rows, challenge="speed")
+    if domain is not None and domain not in SPEEDPLUS_DOMAINS:
+        raise SatposeError(f"domain {domain!r}: one of {', '.join(SPEEDPLUS_DOMAINS)}")
+    rows = [SubmissionRow(p.filename, p.q, p.r, domain) for p in predictions]
+    write_submission(csv_path, rows, challenge="speed" if domain is None else "speedplus")
     doc: dict = {"camera": camera.to_dict()}
     if spacecraft is not None:
         doc["spacecraft"] = {

@@ -130,3 +130,39 @@ def test_predictions_record_the_spacecraft_they_are_of(tmp_path):
     assert doc["spacecraft"] == {"name": "pinwheel", "keypoints": 12, "identity": sc.identity}
     write_predictions(tmp_path / "q", [p], cam)  # no record given: none written
     assert "spacecraft" not in json.loads((tmp_path / "q.json").read_text())
+
+
+def test_predict_with_a_speedplus_domain_writes_the_2021_layout(trained, tmp_path):
+    from satpose.cli import app
+    from satpose.data.submission import read_submission
+
+    data, run = trained
+    images = str(data / "images" / "test")
+    for domain in ("lightbox", "sunlamp"):
+        args = ["predict", str(run), images, "--out", str(tmp_path / domain), "--domain", domain]
+        app(args, standalone_mode=False)
+    rows = list(csv.reader((tmp_path / "lightbox.csv").open()))
+    assert rows and all(len(r) == 9 and r[0] == "lightbox" for r in rows)
+    joined = tmp_path / "submission.csv"
+    joined.write_text(
+        (tmp_path / "lightbox.csv").read_text() + (tmp_path / "sunlamp.csv").read_text()
+    )
+    sub = read_submission(joined, challenge="speedplus")
+    assert [s.domain for s in sub] == ["lightbox"] * len(rows) + ["sunlamp"] * len(rows)
+    from typer.testing import CliRunner
+
+    bad = ["predict", str(run), images, "--out", str(tmp_path / "x"), "--domain", "moon"]
+    res = CliRunner().invoke(app, bad)
+    assert res.exit_code == 2 and "'moon' is not one of" in res.output
+    assert not (tmp_path / "x.csv").exists()
+
+
+def test_write_predictions_refuses_an_unknown_domain(tmp_path):
+    from satpose.geometry import Camera
+    from satpose.inference.predict import Prediction, write_predictions
+
+    p = Prediction(np.array([1.0, 0, 0, 0]), np.array([0, 0, 10.0]), np.zeros(4), filename="a")
+    cam = Camera(100.0, 100.0, 64.0, 40.0, 128, 80)
+    with pytest.raises(SatposeError, match="'moon'.*lightbox, sunlamp"):
+        write_predictions(tmp_path / "p", [p], cam, domain="moon")
+    assert not (tmp_path / "p.csv").exists()
