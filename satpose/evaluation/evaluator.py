@@ -77,44 +77,58 @@ def evaluate_labels(
     detection is flagged) and the summaries per background and per object size
     (:func:`group_summaries`).
     """
+    pipe, modules = _as_pipeline(model, cfg, device, spacecraft)
+    bs = batch_size or (int(cfg.data.batch_size) if cfg is not None else 16)
+    modes = [m.training for m in modules]
+    try:
+        for m in modules:
+            m.eval()
+        cat, per_method = _infer_split(pipe, labels, split, camera, matcher, bs, desc, progress)
+    finally:
+        for m, mode in zip(modules, modes, strict=True):
+            m.train(mode)
+    return _scored(cat, per_method, labels)
+
+
+def _infer_split(
+    pipe: Pipeline, labels: Sequence, split, camera: Camera, matcher, bs: int, desc, progress
+) -> tuple[dict[str, np.ndarray], dict[str, list]]:
+    """The pipeline's outputs on ``labels``' images, batch by batch, joined: ``(outputs
+    and the true boxes, each (N, ...), the poses of each method, a list of batches)``."""
     from tqdm.auto import tqdm
 
     from satpose.data.images import read_gray
-    from satpose.metrics import bbox_iou, per_image_table, summarize
 
-    pipe, modules = _as_pipeline(model, cfg, device, spacecraft)
     body = pipe.settings.spacecraft.keypoints
-    bs = batch_size or (int(cfg.data.batch_size) if cfg is not None else 16)
-    modes = [m.training for m in modules]
     keys = ("q", "r", "box", "box_coarse", "box_pose", "det_ms", "pose_ms")
     parts: dict[str, list] = {
         k: [] for k in (*keys, "gt", "method", "width", "flagged", "confidence")
     }
     per_method: dict[str, list] = {}
-    try:
-        for m in modules:
-            m.eval()
-        with tqdm(total=len(labels), desc=desc, disable=not progress) as bar:
-            for s in range(0, len(labels), bs):
-                chunk = labels[s : s + bs]
-                imgs = [read_gray(split.image_path(lb)) for lb in chunk]
-                res = pipe.infer(imgs, camera, matcher=matcher)
-                for k in keys:
-                    parts[k].append(res[k])
-                parts["method"].append(np.asarray(res.get("method", ["pose"] * len(chunk))))
-                for name, pose in res.get("poses", {}).items():
-                    per_method.setdefault(name, []).append(pose)
-                parts["gt"].append(true_boxes(chunk, imgs, camera, body))
-                parts["width"].append(np.array([im.shape[1] for im in imgs], float))
-                parts["flagged"].append(np.asarray(res.get("flagged", np.zeros(len(chunk), bool))))
-                parts["confidence"].append(
-                    np.asarray(res.get("confidence", np.full(len(chunk), np.nan)))
-                )
-                bar.update(len(chunk))
-    finally:
-        for m, mode in zip(modules, modes, strict=True):
-            m.train(mode)
-    cat = {k: np.concatenate(v) for k, v in parts.items()}
+    with tqdm(total=len(labels), desc=desc, disable=not progress) as bar:
+        for s in range(0, len(labels), bs):
+            chunk = labels[s : s + bs]
+            imgs = [read_gray(split.image_path(lb)) for lb in chunk]
+            res = pipe.infer(imgs, camera, matcher=matcher)
+            for k in keys:
+                parts[k].append(res[k])
+            parts["method"].append(np.asarray(res.get("method", ["pose"] * len(chunk))))
+            for name, pose in res.get("poses", {}).items():
+                per_method.setdefault(name, []).append(pose)
+            parts["gt"].append(true_boxes(chunk, imgs, camera, body))
+            parts["width"].append(np.array([im.shape[1] for im in imgs], float))
+            parts["flagged"].append(np.asarray(res.get("flagged", np.zeros(len(chunk), bool))))
+            parts["confidence"].append(
+                np.asarray(res.get("confidence", np.full(len(chunk), np.nan)))
+            )
+            bar.update(len(chunk))
+    return {k: np.concatenate(v) for k, v in parts.items()}, per_method
+
+
+def _scored(cat: dict[str, np.ndarray], per_method: dict[str, list], labels: Sequence):
+    """:func:`evaluate_labels`'s ``(summary, rows)`` from :func:`_infer_split`'s outputs."""
+    from satpose.metrics import bbox_iou, per_image_table, summarize
+
     names = [lb.filename for lb in labels]
     q_gt, r_gt = np.stack([lb.q for lb in labels]), np.stack([lb.r for lb in labels])
     rows = per_image_table(names, cat["q"], cat["r"], q_gt, r_gt, cat["box"], cat["gt"])
