@@ -5,7 +5,9 @@
 #
 #   bash scripts/fine_tune_spacecraft.sh DATA OUT [NAME]
 #
-# 1. 160-px crops cut about the true boxes of DATA's training renders (render --cut-from);
+# 1. CROPS (default 72,000) 160-px crops of DATA's object rendered at DATA's image size
+#    in the APPEARANCE look (default speed; render --crops --spacecraft DATA), or with
+#    CROPS=0 cut about the true boxes of DATA's training images (render --cut-from);
 # 2. the pose network from WEIGHTS (default tango-quick) on them: backbone and keypoint
 #    head (the head's last layer afresh when the keypoint count differs), then the
 #    dual-channel transformer head on the frozen rest (configs/fine-tune/);
@@ -13,15 +15,16 @@
 # 4. the model shipped into OUT/NAME (default OUT/model: a folder that predict,
 #    evaluate and export take), and Table II on DATA's test split when it has one.
 #
-# About 1.7 hours of training on one CPU core (stage lengths in the configs); with
-# JOBS=2 the detector trains beside the pose network (two cores, about an hour).
+# About 1.9 hours of training on one CPU core (stage lengths in the configs) after the
+# crops' rendering (about 20 minutes on one core); with JOBS=2 the crops render on two
+# cores and the detector trains beside the pose network (about 75 minutes).
 # Resumable: rerun after a stop and finished stages are skipped (OUT/*/.done), the
 # unfinished one resumes from its checkpoint. EXTRA is added to every `satpose train`
 # (e.g. "--device cuda --set data.workers=8"); STAGES=N stops after N stages; DRY=1
 # prints the commands. OUT/commands.txt keeps the commands, and the card lists them.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-[ $# -ge 2 ] || { sed -n 2,21p "$0" | sed 's/^# \{0,1\}//'; exit 2; }
+[ $# -ge 2 ] || { sed -n 2,24p "$0" | sed 's/^# \{0,1\}//'; exit 2; }
 data=$1
 work=$2
 name=${3:-model}
@@ -37,7 +40,19 @@ log="$work/commands.txt"
 source scripts/stages.sh
 
 : > "$log"
-rendered "$work/crops160" --cut-from "$data" --crop-size 160 --seed 21
+crops=${CROPS:-72000}
+if [ "$crops" -gt 0 ]; then  # crops rendered of the object DATA records, at DATA's image size
+  nu=$(sed -n 's/.*"Nu": *\([0-9]*\).*/\1/p' "$data/camera.json" 2> /dev/null || true)
+  nv=$(sed -n 's/.*"Nv": *\([0-9]*\).*/\1/p' "$data/camera.json" 2> /dev/null || true)
+  [ -n "$nu" ] && [ -n "$nv" ] || [ -n "$dry" ] || {
+    echo "error: $data/camera.json: no image size (Nu, Nv); CROPS=0 cuts crops from DATA instead" >&2
+    exit 2
+  }
+  rendered "$work/crops160" --crops "$crops" --crop-size 160 --spacecraft "$data" \
+    --size "${nu:-NU}x${nv:-NV}" --appearance "${APPEARANCE:-speed}" --seed 21 --workers "${JOBS:-1}"
+else
+  rendered "$work/crops160" --cut-from "$data" --crop-size 160 --seed 21
+fi
 
 detector() {
   stage "$work/detector" "$data" --config configs/fine-tune/detector.yaml --weights "$weights"

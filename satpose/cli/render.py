@@ -103,7 +103,8 @@ _Spacecraft = Annotated[
     typer.Option(
         "--spacecraft",
         help="The built-in spacecraft to render: tango (SPEED's) or relay (satpose "
-        "models lists what a model is for).",
+        "models lists what a model is for); or a dataset or crop folder, to render more "
+        "of the object its spacecraft.json records (e.g. crops for fine-tuning).",
     ),
 ]
 _Mesh = Annotated[
@@ -222,7 +223,7 @@ def _target(spacecraft: str, mesh: Path | None, keypoints: Path | None) -> Rende
         raise SatposeError(f"{mesh}: give --mesh FILE or --spacecraft NAME, not both")
     target = load_target(spacecraft, mesh, keypoints)
     sc = target.spacecraft
-    if "keypoints_from" in sc.extra:
+    if mesh is not None and "keypoints_from" in sc.extra:
         typer.echo(
             f"{mesh}: no --keypoints; picked {sc.n_keypoints} on the mesh "
             f"({sc.extra['keypoints_from']}), written to spacecraft.json"

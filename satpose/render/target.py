@@ -49,14 +49,45 @@ def file_target(mesh: Path, keypoints: Path | None = None, name: str | None = No
     return RenderTarget(sc, m, Path(mesh))
 
 
+def dataset_target(folder: Path) -> RenderTarget:
+    """The spacecraft a dataset or crop folder records (``spacecraft.json``; a mesh
+    file's copy in ``spacecraft/``), to render more of the same object: the same
+    record, so that the new data's identity is the folder's. SatposeError when the
+    copy is missing or no longer the recorded file, or a built-in has changed."""
+    import hashlib
+
+    from satpose.spacecraft.mesh_file import read_render_mesh
+
+    folder = Path(folder)
+    sc = read_spacecraft(folder)
+    if sc.mesh.startswith("builtin:"):
+        target = builtin_target(sc.mesh.split(":", 1)[1])
+        if target.spacecraft.identity != sc.identity:
+            raise SatposeError(
+                f"{folder / 'spacecraft.json'}: records {sc.name!r} as it was in another "
+                "satpose (its keypoints or size differ from today's built-in)"
+            )
+        return target
+    path = folder / MESH_DIR / sc.mesh
+    if not path.is_file():
+        raise SatposeError(f"{path}: missing (the mesh {folder / 'spacecraft.json'} names)")
+    if sc.mesh_sha256 and hashlib.sha256(path.read_bytes()).hexdigest() != sc.mesh_sha256:
+        raise SatposeError(f"{path}: not the file {folder / 'spacecraft.json'} records (hash)")
+    return RenderTarget(sc, read_render_mesh(path), path)
+
+
 def load_target(
     spacecraft: str = "tango", mesh: Path | None = None, keypoints: Path | None = None
 ) -> RenderTarget:
-    """The target that ``--spacecraft NAME`` or ``--mesh FILE [--keypoints FILE]`` name."""
+    """The target that ``--spacecraft NAME`` (a built-in, or a folder whose
+    ``spacecraft.json`` records the object: :func:`dataset_target`) or ``--mesh FILE
+    [--keypoints FILE]`` name."""
     if mesh is not None:
         return file_target(mesh, keypoints)
     if keypoints is not None:
         raise SatposeError(f"{keypoints}: --keypoints goes with --mesh FILE")
+    if (Path(spacecraft) / "spacecraft.json").is_file():
+        return dataset_target(Path(spacecraft))
     return builtin_target(spacecraft)
 
 
@@ -119,6 +150,7 @@ __all__ = [
     "RenderTarget",
     "builtin_target",
     "check_folder_target",
+    "dataset_target",
     "file_target",
     "load_target",
     "make_renderer",

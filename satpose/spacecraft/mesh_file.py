@@ -121,6 +121,12 @@ def _to_mesh(parts: list[tuple[trimesh.Trimesh, np.ndarray]]) -> Mesh:
     return Mesh(verts.astype(np.float64), normals.astype(np.float64), mats, None, closed=False)
 
 
+def read_render_mesh(path: str | Path) -> Mesh:
+    """The render mesh of a mesh file alone (its materials as
+    :func:`load_mesh_spacecraft` assigns them), for a file whose record exists."""
+    return _to_mesh(_read(Path(path)))
+
+
 def outline_span(surface: trimesh.Trimesh, centre: np.ndarray) -> float:
     """The radius about ``centre`` that holds :data:`SPAN_SHARE` of ``surface``'s area
     (20,000 area-uniform samples, seed 0)."""
@@ -263,6 +269,7 @@ __all__ = [
     "material_of",
     "outline_span",
     "read_keypoints",
+    "read_render_mesh",
     "spread_points",
     "surface_distance",
 ]

@@ -5,6 +5,7 @@ with its size, the dataset's record of it, the CLI, and Tango's draws unchanged.
 from __future__ import annotations
 
 import json
+import shutil
 import sys
 from pathlib import Path
 
@@ -18,7 +19,7 @@ from satpose.errors import SatposeError
 from satpose.geometry import Camera, project_points
 from satpose.locks import LOCK_DIR
 from satpose.render.scene import image_rng, sample_pose
-from satpose.spacecraft import builtin, read_spacecraft
+from satpose.spacecraft import builtin, read_spacecraft, write_spacecraft
 
 SMALL = (160, 100)
 KEYPOINTS = [
@@ -317,3 +318,33 @@ def test_cli_bad_mesh_is_one_line_and_mm_is_a_warning(tmp_path, monkeypatch, cap
     warning = [ln for ln in err.splitlines() if ln.startswith("warning:")]
     assert len(warning) == 1 and str(mm) in warning[0] and "3000.0 m" in warning[0]
     assert "Warning" not in err  # no Python warning text
+
+
+def test_more_of_a_dataset_s_object(mesh_dataset, tmp_path):
+    from satpose.data.crops import read_crops
+    from satpose.render.crops import render_shards
+    from satpose.render.target import dataset_target, load_target
+
+    root, target, _ = mesh_dataset
+    again = load_target(str(root))  # --spacecraft DATA
+    assert (
+        again.spacecraft == target.spacecraft and again.source == root / "spacecraft" / "boxsat.glb"
+    )
+    np.testing.assert_array_equal(again.mesh.vertices, target.mesh.vertices)
+    np.testing.assert_array_equal(again.mesh.materials, target.mesh.materials)
+    render_shards(tmp_path / "r", seed=1, n=2, shard=2, crop=48, size=SMALL, target=again)
+    assert read_crops(tmp_path / "r").kp.shape == (2, 5, 2)
+    assert read_spacecraft(tmp_path / "r") == target.spacecraft
+    assert (tmp_path / "r" / "spacecraft" / "boxsat.glb").is_file()  # and its crops can too
+    assert dataset_target(tmp_path / "r").spacecraft == target.spacecraft
+    relay = tmp_path / "relay"
+    write_spacecraft(relay, builtin("relay"))
+    assert load_target(str(relay)).spacecraft == builtin("relay")
+    copy = tmp_path / "copy"
+    shutil.copytree(root, copy)
+    (copy / "spacecraft" / "boxsat.glb").write_bytes(b"changed")
+    with pytest.raises(SatposeError, match="boxsat.glb: not the file"):
+        dataset_target(copy)
+    (copy / "spacecraft" / "boxsat.glb").unlink()
+    with pytest.raises(SatposeError, match="boxsat.glb: missing"):
+        dataset_target(copy)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 from pathlib import Path
@@ -48,13 +49,17 @@ while [ $# -gt 0 ]; do [ "$1" != --out ] || mkdir -p "$2"; shift; done
 """
 
 
-def _fine_tune(tmp_path: Path) -> list[str]:
+def _fine_tune(tmp_path: Path, **env_vars: str) -> list[str]:
     """scripts/fine_tune_spacecraft.sh run for real with a satpose that does nothing
     but make its output folders: the commands it records in OUT/commands.txt."""
+    from satpose.geometry import Camera
+
     data = tmp_path / "data"
     data.mkdir(exist_ok=True)
+    cam = Camera.speed().scaled(960, 600).to_json_dict()
+    (data / "camera.json").write_text(json.dumps(cam, indent=1))
     (tmp_path / "stub.sh").write_text(STUB)
-    env = {**os.environ, "SATPOSE": f"bash {tmp_path / 'stub.sh'}"}
+    env = {**os.environ, "SATPOSE": f"bash {tmp_path / 'stub.sh'}", **env_vars}
     subprocess.run(
         ["bash", str(ROOT / "scripts" / "fine_tune_spacecraft.sh"), str(data), str(tmp_path / "w")],
         env=env, capture_output=True, text=True, check=True, cwd=ROOT,
@@ -67,10 +72,21 @@ def test_a_stage_made_by_hand_is_recorded_as_it_was_made(tmp_path):
     crops = tmp_path / "w" / "crops160"
     # each finished stage keeps the command that made it
     assert (crops / ".done").read_text().strip() == first[0]
-    assert "--cut-from" in first[0]
+    # crops of the dataset's object, at its image size
+    data = tmp_path / "data"
+    assert f"--crops 72000 --crop-size 160 --spacecraft {data} --size 960x600" in first[0]
     by_hand = "satpose render crops160 --crops 72000 --crop-size 160 --seed 2911"
     (crops / ".done").write_text(by_hand + "\n")
     again = _fine_tune(tmp_path)
     assert again[0] == by_hand and again[1:] == first[1:]
     (crops / ".done").write_text("")  # an empty .done: the recipe's own command
     assert _fine_tune(tmp_path) == first
+
+
+def test_the_recipe_cuts_its_crops_from_the_data_with_crops_0(tmp_path):
+    commands = _fine_tune(tmp_path, CROPS="0")
+    assert f"render crops160 --cut-from {tmp_path / 'data'} --crop-size 160" in commands[0]
+    (tmp_path / "data" / "camera.json").unlink()  # no image size to render crops at
+    args = ["bash", str(ROOT / "scripts" / "fine_tune_spacecraft.sh"), str(tmp_path / "data")]
+    res = subprocess.run([*args, str(tmp_path / "w2")], capture_output=True, text=True)
+    assert res.returncode == 2 and "camera.json: no image size" in res.stderr
