@@ -7,6 +7,7 @@ leaves a half-written image, label file, checkpoint or report behind.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import secrets
@@ -69,3 +70,8 @@ def read_json(path: str | Path) -> Any:
         return json.loads(text)
     except json.JSONDecodeError as e:
         raise SatposeError(f"{path}: not valid JSON ({e})") from e
+
+
+def file_sha256(path: str | Path) -> str:
+    """The SHA-256 of a file's bytes, as hex (how datasets record a mesh or poses file)."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()

@@ -16,15 +16,16 @@
 #    evaluate and export take), and Table II on DATA's test split when it has one.
 #
 # About 1.9 hours of training on one CPU core (stage lengths in the configs) after the
-# crops' rendering (about 20 minutes on one core); with JOBS=2 the crops render on two
-# cores and the detector trains beside the pose network (about 75 minutes).
+# crops' rendering (about 25 minutes on one core beside a training run); with JOBS=2
+# the crops render on two cores and the detector trains beside the pose network (about
+# 75 minutes of training, estimated from the stage times).
 # Resumable: rerun after a stop and finished stages are skipped (OUT/*/.done), the
 # unfinished one resumes from its checkpoint. EXTRA is added to every `satpose train`
 # (e.g. "--device cuda --set data.workers=8"); STAGES=N stops after N stages; DRY=1
 # prints the commands. OUT/commands.txt keeps the commands, and the card lists them.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-[ $# -ge 2 ] || { sed -n 2,24p "$0" | sed 's/^# \{0,1\}//'; exit 2; }
+[ $# -ge 2 ] || { sed -n 2,25p "$0" | sed 's/^# \{0,1\}//'; exit 2; }
 data=$1
 work=$2
 name=${3:-model}

@@ -93,8 +93,8 @@ def evaluate_labels(
 def _infer_split(
     pipe: Pipeline, labels: Sequence, split, camera: Camera, matcher, bs: int, desc, progress
 ) -> tuple[dict[str, np.ndarray], dict[str, list]]:
-    """The pipeline's outputs on ``labels``' images, batch by batch, joined: ``(outputs
-    and the true boxes, each (N, ...), the poses of each method, a list of batches)``."""
+    """The pipeline's outputs on ``labels``' images, batch by batch: ``(each output and
+    the true boxes joined, (N, ...); each method's poses, a list of per-batch (q, r))``."""
     from tqdm.auto import tqdm
 
     from satpose.data.images import read_gray

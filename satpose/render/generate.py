@@ -13,7 +13,6 @@ and a rerun with other parameters is refused.
 
 from __future__ import annotations
 
-import hashlib
 import json
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
@@ -31,7 +30,7 @@ from satpose.data.labels import (
 )
 from satpose.data.layout import CAMERA_FILE, split_paths
 from satpose.errors import SatposeError
-from satpose.fileio import atomic_write_bytes, atomic_write_text
+from satpose.fileio import atomic_write_bytes, atomic_write_text, file_sha256
 from satpose.geometry import Camera, project_points
 from satpose.locks import locked_dataset
 from satpose.render.appearance import SPEED, Appearance, draw_scene, load_appearance
@@ -165,7 +164,7 @@ def make_plan(
 
 
 def _manifest(plan: Plan, poses: Path | None) -> dict:
-    digest = hashlib.sha256(Path(poses).read_bytes()).hexdigest() if poses is not None else None
+    digest = file_sha256(poses) if poses is not None else None
     out = {
         "format": FORMAT_VERSION,
         "layout": plan.layout,

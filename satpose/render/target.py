@@ -54,8 +54,7 @@ def dataset_target(folder: Path) -> RenderTarget:
     file's copy in ``spacecraft/``), to render more of the same object: the same
     record, so that the new data's identity is the folder's. SatposeError when the
     copy is missing or no longer the recorded file, or a built-in has changed."""
-    import hashlib
-
+    from satpose.fileio import file_sha256
     from satpose.spacecraft.mesh_file import read_render_mesh
 
     folder = Path(folder)
@@ -71,7 +70,7 @@ def dataset_target(folder: Path) -> RenderTarget:
     path = folder / MESH_DIR / sc.mesh
     if not path.is_file():
         raise SatposeError(f"{path}: missing (the mesh {folder / 'spacecraft.json'} names)")
-    if sc.mesh_sha256 and hashlib.sha256(path.read_bytes()).hexdigest() != sc.mesh_sha256:
+    if sc.mesh_sha256 and file_sha256(path) != sc.mesh_sha256:
         raise SatposeError(f"{path}: not the file {folder / 'spacecraft.json'} records (hash)")
     return RenderTarget(sc, read_render_mesh(path), path)
 

@@ -22,7 +22,6 @@ image as Tango does; ``bounding_radius`` is about the body origin.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import warnings
 from pathlib import Path
@@ -31,6 +30,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from satpose.errors import SatposeError, SatposeWarning
+from satpose.fileio import file_sha256
 from satpose.spacecraft.target import MIN_KEYPOINTS, Spacecraft
 
 if TYPE_CHECKING:
@@ -230,7 +230,7 @@ def load_mesh_spacecraft(
         bounding_radius=radius,
         edges=edges,
         mesh=path.name,
-        mesh_sha256=hashlib.sha256(path.read_bytes()).hexdigest(),
+        mesh_sha256=file_sha256(path),
         extent=tuple(float(v) for v in extent),
         extra=extra,
     )
