@@ -15,10 +15,10 @@
 # 4. the model shipped into OUT/NAME (default OUT/model: a folder that predict,
 #    evaluate and export take), and Table II on DATA's test split when it has one.
 #
-# About 1.9 hours of training on one CPU core (stage lengths in the configs) after the
-# crops' rendering (about 25 minutes on one core beside a training run); with JOBS=2
-# the crops render on two cores and the detector trains beside the pose network (about
-# 75 minutes of training, estimated from the stage times).
+# About 2 hours of training on one CPU core (stage lengths in the configs; the relay:
+# 1.961 h) after the crops' rendering (about 25 minutes on one core beside a training
+# run); with JOBS=2 the crops render on two cores and the detector trains beside the
+# pose network (the relay: about 2 hours from the first crop to the evaluation).
 # Resumable: rerun after a stop and finished stages are skipped (OUT/*/.done), the
 # unfinished one resumes from its checkpoint. EXTRA is added to every `satpose train`
 # (e.g. "--device cuda --set data.workers=8"); STAGES=N stops after N stages; DRY=1

@@ -1,6 +1,6 @@
 # Fine-tuning to another spacecraft, stage 3: the detector of the shipped model
-# (--weights tango-quick) trained alone on full renders of the new object, 4,000 steps
-# at 5e-4 (about 40 minutes on one CPU core), the best validation kept.
+# (--weights tango-quick) trained alone on full renders of the new object, 2,000 steps
+# at 5e-4 (about 25 minutes on one CPU core), the best validation kept.
 data:
   workers: 0
   val_fraction: 0.02
@@ -14,7 +14,7 @@ model:
 optim:
   pose_every: 0
   detector_lr: 5.0e-4
-  steps: 4000
+  steps: 2000
   warmup_fraction: 0.02
 runtime:
   minutes: null

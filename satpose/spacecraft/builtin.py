@@ -48,12 +48,12 @@ def _relay() -> Spacecraft:
     return Spacecraft(
         name="relay",
         keypoints=relay_keypoints(),
-        centre=np.array([0.0, 1.05, 0.5]),
-        span=1.55,
-        bounding_radius=2.66,
+        centre=np.array([-0.05, 0.81, 0.5]),
+        span=1.348,
+        bounding_radius=2.31,
         edges=RELAY_EDGES,
         mesh="builtin:relay",
-        extent=(1.0, 3.007, 1.706),
+        extent=(1.606, 2.483, 1.706),
     )
 
 
@@ -66,7 +66,7 @@ BUILTIN: dict[str, BuiltinEntry] = {
     "relay": BuiltinEntry(
         _relay,
         "satpose.render.relay_mesh:relay_mesh",
-        "a relay satellite: hexagonal bus, one solar wing on a boom, a dish (12 keypoints)",
+        "a relay satellite: long hexagonal bus, one solar wing on a boom, a dish (12 keypoints)",
     ),
 }
 
