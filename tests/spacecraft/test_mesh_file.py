@@ -182,6 +182,9 @@ def test_relay_record_agrees_with_its_mesh():
     assert surface_distance(surf, sc.keypoints).max() < 1e-9
     d = np.linalg.norm(sc.keypoints[:, None] - sc.keypoints[None], axis=2)
     assert (d + np.eye(sc.n_keypoints)).min() > 0.1  # distinct and spread
+    # every turn has a lever: the first relay's keypoints lay within 0.45 m of x = 0,
+    # and its poses turned far about the wing for a few pixels (docs/own_spacecraft.md)
+    assert np.ptp(sc.keypoints, axis=0).min() > 1.0
     assert {i for e in sc.edges for i in e} == set(range(sc.n_keypoints))
     assert sc.identity != builtin("tango").identity
 
