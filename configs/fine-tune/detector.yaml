@@ -1,6 +1,6 @@
 # Fine-tuning to another spacecraft, stage 3: the detector of the shipped model
 # (--weights tango-quick) trained alone on full renders of the new object, 2,000 steps
-# at 5e-4 (about 25 minutes on one CPU core), the best validation kept.
+# at 5e-4 (1,199.7 s on one CPU core for the relay), the best validation kept.
 data:
   workers: 0
   val_fraction: 0.02

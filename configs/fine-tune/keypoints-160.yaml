@@ -2,9 +2,9 @@
 # stage 1: from a shipped model's weights (--weights tango-quick), the backbone and the
 # keypoint head trained on 160-px crops of the new object (satpose render --crops
 # --spacecraft DATA); the head's last layer starts afresh when the keypoint count
-# differs. 8,000 steps of 32 at 2e-3 (about 70 minutes on one CPU core; on the built-in
-# relay 7.16 px against 12.10 px for 6,000 at 1e-3, docs/own_spacecraft.md); the
-# transformer head is left for stage 2. Merged over the quick preset with --config.
+# differs. 8,000 steps of 32 at 2e-3 (68-91 minutes on one CPU core in the relay's
+# runs; on the relay's first design 7.16 px against 12.10 px for 6,000 at 1e-3,
+# docs/own_spacecraft.md); the transformer head is left for stage 2. Merged over the quick preset with --config.
 data:
   batch_size: 32
   workers: 1

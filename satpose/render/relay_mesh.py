@@ -103,7 +103,7 @@ def _wing() -> list:
     corners = np.concatenate([face + [h, 0, 0], face - [h, 0, 0]])
     plate = box_faces(corners, SOLAR)
     edges = [(v, n, np.full_like(m, STRUCTURE), a) for v, n, m, a in plate[2:]]
-    side = BUS_RY * np.sin(np.deg2rad(60.0))
+    side = _corner(1, BOOM_Z)[1]  # the +y side, between corners 1 and 2
     boom = rod(np.array([0.0, side, BOOM_Z]), np.array([0.0, y0, BOOM_Z]), BOOM_RADIUS, 8, ROD)
     return plate[:2] + edges + boom
 
